@@ -1,0 +1,53 @@
+"""The project's exception hierarchy.
+
+One base error; protocol errors split into local (we did something illegal)
+and remote (the peer sent something illegal); link errors are also
+``ConnectionError`` or ``TimeoutError``; configuration errors are also
+``ValueError``.  Exceptions carry fields, not only text.
+"""
+
+from __future__ import annotations
+
+
+class HilError(Exception):
+    """Base of every error raised by pc104-hil."""
+
+
+class ConfigError(HilError, ValueError):
+    """A user-supplied setting (option, scenario key, file) is invalid."""
+
+    def __init__(self, message: str, *, source: str | None = None, key: str | None = None):
+        self.source = source
+        self.key = key
+        where = ": ".join(p for p in (source, key) if p)
+        super().__init__(f"{where}: {message}" if where else message)
+
+
+class LocalProtocolError(HilError):
+    """We were asked to build something the ICD does not allow (field out of range)."""
+
+
+class RemoteProtocolError(HilError):
+    """The peer sent bytes the ICD does not allow."""
+
+    def __init__(self, message: str, *, data: bytes = b"", offset: int = 0):
+        self.data = data
+        self.offset = offset
+        super().__init__(message)
+
+
+class LinkError(HilError, ConnectionError):
+    """A port could not be opened or went away."""
+
+    def __init__(self, message: str, *, port: str | None = None):
+        self.port = port
+        super().__init__(message)
+
+
+class LinkTimeout(HilError, TimeoutError):
+    """No complete reply within the deadline."""
+
+    def __init__(self, message: str, *, port: str | None = None, deadline_s: float = 0.0):
+        self.port = port
+        self.deadline_s = deadline_s
+        super().__init__(message)

@@ -1,0 +1,139 @@
+"""Incremental, sans-I/O deframer shared by every serial stream of the ICD.
+
+Recovery rules (ICD section 2, applied to every framed stream)::
+
+    HUNT     byte is a known header  -> COLLECT(len = table[header])
+             any other byte          -> discarded (StrayBytesDiscarded)
+    COLLECT  byte appended; when len bytes are held:
+               sum == 0 mod 256      -> FrameReceived, back to HUNT
+               otherwise             -> ChecksumFailed, drop ONLY the first
+                                        byte, re-hunt through the rest
+             no byte for gap_timeout -> FrameTimedOut (partial dropped)
+
+When a partial frame is dropped (gap timeout, or the caller's ``reset`` at a
+reply deadline), any complete, valid shorter frame inside it is still
+delivered: with board II's variable lengths a stray header (C1 wants nine
+bytes) can swallow a whole short reply (a 3-byte NAK).  What is left is
+dropped; nothing of it starts a new partial frame.
+
+The buffer never holds more than one frame's length, so memory is bounded
+whatever the input.  ``feed`` never raises on line noise: any byte sequence
+gives events.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+from .checksum import frame_ok
+from .events import ChecksumFailed, Event, FrameReceived, FrameTimedOut, StrayBytesDiscarded
+
+
+class Deframer:
+    """Turns bytes with completion times into frame and error events."""
+
+    def __init__(
+        self,
+        lengths: Mapping[int, int],
+        decode: Callable[[bytes], Any],
+        gap_timeout_s: float | None = None,
+    ) -> None:
+        if not lengths or any(n < 2 for n in lengths.values()):
+            raise ValueError("every frame needs a header and a check byte")
+        self._lengths = dict(lengths)
+        self._decode = decode
+        self._gap = gap_timeout_s
+        self._buf = bytearray()
+        self._need = 0
+        self._last_t = 0.0
+        self._stray = bytearray()
+        self._stray_t = 0.0
+
+    @property
+    def pending(self) -> bytes:
+        """Bytes of the partial frame held now (at most one frame length)."""
+        return bytes(self._buf)
+
+    def next_deadline(self) -> float | None:
+        """When ``handle_timer`` must be called to drop a partial frame, or None."""
+        if self._buf and self._gap is not None:
+            return self._last_t + self._gap
+        return None
+
+    def handle_timer(self, now: float) -> list[Event]:
+        deadline = self.next_deadline()
+        if deadline is None or now < deadline:
+            return []
+        out: list[Event] = []
+        self._drop_partial(out, deadline)
+        return out
+
+    def reset(self) -> list[Event]:
+        """Drop any partial frame now (the caller gave up waiting); report what was dropped."""
+        out: list[Event] = []
+        self._flush_stray(out)
+        if self._buf:
+            self._drop_partial(out, self._last_t)
+        return out
+
+    def feed(self, data: bytes | bytearray, times: float | Sequence[float]) -> list[Event]:
+        """Feed bytes; ``times`` is one time for all, or one completion time per byte."""
+        out: list[Event] = []
+        if isinstance(times, (int, float)):
+            seq: Sequence[float] = [float(times)] * len(data)
+        else:
+            seq = times
+            if len(seq) != len(data):
+                raise ValueError("one completion time per byte")
+        for b, t in zip(data, seq, strict=True):
+            if self._buf and self._gap is not None and t - self._last_t > self._gap:
+                self._flush_stray(out)
+                self._drop_partial(out, self._last_t + self._gap)
+            self._push(b, t, out)
+        self._flush_stray(out)
+        return out
+
+    # -- internals ---------------------------------------------------------
+    def _push(self, b: int, t: float, out: list[Event]) -> None:
+        work = [b]
+        while work:
+            byte = work.pop(0)
+            if not self._buf:
+                need = self._lengths.get(byte)
+                if need is None:
+                    if not self._stray:
+                        self._stray_t = t
+                    self._stray.append(byte)
+                    continue
+                self._flush_stray(out)
+                self._need = need
+            self._buf.append(byte)
+            self._last_t = t
+            if len(self._buf) < self._need:
+                continue
+            raw = bytes(self._buf)
+            self._buf.clear()
+            if frame_ok(raw):
+                out.append(FrameReceived(self._decode(raw), raw, t))
+            else:
+                out.append(ChecksumFailed(raw, t))
+                work[:0] = raw[1:]
+
+    def _drop_partial(self, out: list[Event], t: float) -> None:
+        raw = bytes(self._buf)
+        self._buf.clear()
+        out.append(FrameTimedOut(raw, t))
+        i = 1
+        while i < len(raw):
+            n = self._lengths.get(raw[i])
+            if n is not None and i + n <= len(raw) and frame_ok(raw[i:i + n]):
+                out.append(FrameReceived(self._decode(raw[i:i + n]), raw[i:i + n], t))
+                i += n
+            else:
+                i += 1
+
+    def _flush_stray(self, out: list[Event]) -> None:
+        if self._stray:
+            out.append(StrayBytesDiscarded(bytes(self._stray), self._stray_t))
+            self._stray.clear()

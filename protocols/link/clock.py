@@ -1,0 +1,135 @@
+"""One clock abstraction: the event loop's time, real or virtual.
+
+* Real time: a ``SelectorEventLoop`` on ``select()``.  The default epoll
+  loop rounds timer waits to whole milliseconds (a 1.04 ms byte comes out as
+  1 or 2 ms); select lands within about 0.1 ms.  ``sleep_until`` wakes
+  ``spin_s`` early and spins the rest, so it is never early and rarely more
+  than a few tens of microseconds late.  Measured on the 2-core dev machine,
+  pacing 400 bytes at 9600 baud: lateness p50/p99 0/133 us with a 0.2 ms spin
+  (0/27 us under SCHED_FIFO), against 191/391 us without the spin.
+* Virtual time: the same loop class whose selector, when no I/O is ready,
+  jumps the loop's clock straight to the next timer.  Time only moves
+  forward; runs are deterministic and as fast as the CPU allows.  Only
+  in-memory transports make sense under it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import selectors
+import time
+from collections.abc import Awaitable, Callable
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+DEFAULT_SPIN_S = 0.0002
+
+
+class _VirtualSelector(selectors.SelectSelector):
+    """Select that never waits while a timer is pending: it advances virtual time instead."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.loop: VirtualTimeLoop | None = None
+
+    def select(self, timeout: float | None = None) -> list[Any]:
+        ready = super().select(0)
+        if ready or timeout == 0:
+            return ready
+        loop = self.loop
+        assert loop is not None
+        scheduled = loop._scheduled  # noqa: SLF001 - the loop's own timer heap
+        if scheduled:
+            loop._vt = max(loop._vt, scheduled[0].when())  # noqa: SLF001
+            return []
+        # Nothing scheduled: only another thread or a real fd can wake us.
+        return super().select(timeout)
+
+
+class VirtualTimeLoop(asyncio.SelectorEventLoop):
+    """An asyncio loop on virtual time (seconds, starting at ``start``)."""
+
+    virtual = True
+
+    def __init__(self, start: float = 0.0) -> None:
+        sel = _VirtualSelector()
+        super().__init__(sel)
+        sel.loop = self
+        self._vt = float(start)
+        self._clock_resolution = 1e-12
+
+    def time(self) -> float:
+        return self._vt
+
+
+def new_loop(virtual: bool = False, start: float = 0.0) -> asyncio.AbstractEventLoop:
+    """A loop for real time (select-based, precise timers) or virtual time."""
+    if virtual:
+        return VirtualTimeLoop(start)
+    return asyncio.SelectorEventLoop(selectors.SelectSelector())
+
+
+def run(main: Callable[[], Awaitable[T]], *, virtual: bool = False, start: float = 0.0) -> T:
+    """Run ``main()`` to completion on a fresh loop of the chosen kind."""
+    loop = new_loop(virtual, start)
+    try:
+        asyncio.set_event_loop(loop)
+        return loop.run_until_complete(main())
+    finally:
+        try:
+            loop.run_until_complete(loop.shutdown_asyncgens())
+        finally:
+            asyncio.set_event_loop(None)
+            loop.close()
+
+
+def try_realtime_priority(priority: int = 10) -> bool:
+    """Ask for SCHED_FIFO (halves jitter here); False where it is not permitted."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return True
+    except (AttributeError, PermissionError, OSError):
+        return False
+
+
+class Clock:
+    """Time of the running loop, and waits that are never early.
+
+    ``now()`` is ``loop.time()``: ``time.monotonic()`` seconds in real time,
+    virtual seconds under :class:`VirtualTimeLoop`.
+    """
+
+    def __init__(self, spin_s: float | None = None) -> None:
+        self.spin_s = DEFAULT_SPIN_S if spin_s is None else spin_s
+
+    @staticmethod
+    def now() -> float:
+        return asyncio.get_running_loop().time()
+
+    @staticmethod
+    def is_virtual() -> bool:
+        return getattr(asyncio.get_running_loop(), "virtual", False)
+
+    async def sleep_until(self, t: float) -> None:
+        loop = asyncio.get_running_loop()
+        virtual = getattr(loop, "virtual", False)
+        wake = t if virtual else t - self.spin_s
+        if wake > loop.time():
+            fut = loop.create_future()
+            handle = loop.call_at(wake, _wake, fut)
+            try:
+                await fut
+            finally:
+                handle.cancel()
+        if not virtual:
+            while time.monotonic() < t:
+                pass
+
+    async def sleep(self, dt: float) -> None:
+        await self.sleep_until(self.now() + dt)
+
+
+def _wake(fut: asyncio.Future[None]) -> None:
+    if not fut.done():
+        fut.set_result(None)

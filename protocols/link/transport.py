@@ -1,0 +1,269 @@
+"""Byte transports: a pty pair, any pyserial port or URL, an in-memory pair.
+
+Each carries bytes and stamps each chunk read with the loop time at which it
+was read.  ``paced`` tells the emulator whether it must make the wire timing
+itself (pty, socket, memory: the bytes arrive at once) or whether a real UART
+does it (a real serial device).  They hold no protocol logic.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import stat
+import termios
+import threading
+import time
+import tty
+from collections.abc import Callable
+
+import serial
+
+from ..errors import LinkError
+
+Chunk = tuple[bytes, float]
+_CLOSED = (b"", -1.0)
+
+
+class Transport:
+    """Base: a queue of (bytes, read time) chunks and a write method."""
+
+    name: str = "?"
+    paced: bool = True
+
+    def __init__(self) -> None:
+        self._queue: asyncio.Queue[Chunk] = asyncio.Queue()
+        self._error: LinkError | None = None
+        self.closed = False
+
+    async def read(self) -> Chunk:
+        """Next chunk of bytes with its read time; LinkError when the port went away."""
+        if self._error is not None and self._queue.empty():
+            raise self._error
+        chunk = await self._queue.get()
+        if chunk is _CLOSED:
+            self._queue.put_nowait(_CLOSED)
+            raise self._error or LinkError(f"{self.name}: closed", port=self.name)
+        return chunk
+
+    def read_nowait(self) -> list[Chunk]:
+        out = []
+        while not self._queue.empty():
+            c = self._queue.get_nowait()
+            if c is _CLOSED:
+                self._queue.put_nowait(_CLOSED)
+                break
+            out.append(c)
+        return out
+
+    def write(self, data: bytes) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        self.closed = True
+
+    def _fail(self, message: str) -> None:
+        if self._error is None:
+            self._error = LinkError(message, port=self.name)
+            self._queue.put_nowait(_CLOSED)
+
+
+class MemoryTransport(Transport):
+    """One end of an in-process null modem; ``hook`` may drop, split or corrupt writes."""
+
+    def __init__(self, name: str, hook: Callable[[bytes], bytes] | None = None) -> None:
+        super().__init__()
+        self.name = name
+        self.peer: MemoryTransport | None = None
+        self.hook = hook
+
+    def write(self, data: bytes) -> None:
+        if self.closed:
+            raise LinkError(f"{self.name}: closed", port=self.name)
+        if self.hook is not None:
+            data = self.hook(data)
+        peer = self.peer
+        if data and peer is not None and not peer.closed:
+            peer._queue.put_nowait((bytes(data), asyncio.get_running_loop().time()))
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        super().close()
+        if self.peer is not None:
+            self.peer._fail(f"{self.peer.name}: the other end closed")
+
+
+def memory_pair(name_a: str = "a", name_b: str = "b") -> tuple[MemoryTransport, MemoryTransport]:
+    a, b = MemoryTransport(name_a), MemoryTransport(name_b)
+    a.peer, b.peer = b, a
+    return a, b
+
+
+class PtyTransport(Transport):
+    """The emulator's side of a fresh pseudo-terminal; users open ``path``."""
+
+    paced = True
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave, termios.TCSANOW)
+        attrs = termios.tcgetattr(self._slave)
+        attrs[3] &= ~(termios.ECHO | termios.ICANON)
+        termios.tcsetattr(self._slave, termios.TCSANOW, attrs)
+        self.path = os.ttyname(self._slave)
+        self.name = self.path
+        os.set_blocking(self._master, False)
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(self._master, self._on_readable)
+        self._out = bytearray()
+
+    def _on_readable(self) -> None:
+        try:
+            data = os.read(self._master, 4096)
+        except BlockingIOError:
+            return
+        except OSError as e:
+            self._loop.remove_reader(self._master)
+            self._fail(f"{self.path}: {e.strerror}")
+            return
+        if data:
+            self._queue.put_nowait((data, self._loop.time()))
+
+    def write(self, data: bytes) -> None:
+        if self.closed:
+            raise LinkError(f"{self.path}: closed", port=self.path)
+        if self._out:
+            self._out += data
+            return
+        try:
+            n = os.write(self._master, data)
+        except BlockingIOError:
+            n = 0
+        if n < len(data):
+            self._out += data[n:]
+            self._loop.add_writer(self._master, self._on_writable)
+
+    def _on_writable(self) -> None:
+        try:
+            n = os.write(self._master, self._out)
+        except BlockingIOError:
+            return
+        del self._out[:n]
+        if not self._out:
+            self._loop.remove_writer(self._master)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        super().close()
+        self._loop.remove_reader(self._master)
+        self._loop.remove_writer(self._master)
+        for fd in (self._master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+_UART_MAJORS = {4, 166, 188, 204}  # ttyS, ttyACM, ttyUSB, ttyAMA and other SoC UARTs
+_UART_NAMES = ("ttyS", "ttyUSB", "ttyACM", "ttyAMA", "ttymxc", "ttyO", "ttyTHS")
+
+
+def _is_real_uart(path: str) -> bool:
+    """A serial driver's character device: its UART paces bytes itself."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return False
+    if not stat.S_ISCHR(st.st_mode):
+        return False
+    name = os.path.basename(os.path.realpath(path))
+    return os.major(st.st_rdev) in _UART_MAJORS or name.startswith(_UART_NAMES)
+
+
+class SerialTransport(Transport):
+    """Any pyserial port: a device path (pty or /dev/ttyS*) or a URL (loop://, socket://, ...)."""
+
+    def __init__(self, url: str, baud: int = 9600, paced: bool | None = None) -> None:
+        super().__init__()
+        self.name = url
+        try:
+            self._ser = serial.serial_for_url(url, baudrate=baud, timeout=0, write_timeout=2.0)
+        except (serial.SerialException, ValueError, OSError) as e:
+            raise LinkError(f"cannot open {url}: {_reason(e)}", port=url) from e
+        self.paced = (not _is_real_uart(url)) if paced is None else paced
+        self._loop = asyncio.get_running_loop()
+        self._thread: threading.Thread | None = None
+        fd = None
+        try:
+            fd = self._ser.fileno()
+        except (AttributeError, NotImplementedError, serial.SerialException, OSError):
+            fd = None
+        if fd is not None and not getattr(self._loop, "virtual", False):
+            self._fd = fd
+            self._loop.add_reader(fd, self._on_readable)
+        else:
+            self._fd = None
+            self._ser.timeout = 0.005
+            self._thread = threading.Thread(target=self._reader_thread, daemon=True,
+                                            name=f"serial-reader {url}")
+            self._thread.start()
+
+    def _on_readable(self) -> None:
+        try:
+            data = self._ser.read(max(1, self._ser.in_waiting))
+        except (serial.SerialException, OSError) as e:
+            self._loop.remove_reader(self._fd)
+            self._fail(f"{self.name} went away: {_reason(e)}")
+            return
+        if data:
+            self._queue.put_nowait((data, self._loop.time()))
+
+    def _reader_thread(self) -> None:
+        while not self.closed:
+            try:
+                n = self._ser.in_waiting
+                data = self._ser.read(max(1, n))
+            except Exception as e:  # noqa: BLE001 - any backend failure ends the link
+                if not self.closed:
+                    self._loop.call_soon_threadsafe(self._fail,
+                                                    f"{self.name} went away: {_reason(e)}")
+                return
+            if data:
+                t = time.monotonic()
+                try:
+                    self._loop.call_soon_threadsafe(self._queue.put_nowait, (data, t))
+                except RuntimeError:
+                    return
+
+    def write(self, data: bytes) -> None:
+        if self.closed:
+            raise LinkError(f"{self.name}: closed", port=self.name)
+        try:
+            self._ser.write(data)
+        except (serial.SerialException, OSError) as e:
+            self._fail(f"{self.name} went away: {_reason(e)}")
+            raise self._error from e  # type: ignore[misc]
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        super().close()
+        if self._fd is not None:
+            try:
+                self._loop.remove_reader(self._fd)
+            except (ValueError, OSError):
+                pass
+        try:
+            self._ser.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def _reason(e: BaseException) -> str:
+    s = str(e)
+    if isinstance(e, OSError) and e.strerror:
+        s = e.strerror
+    return s.split("\n")[0] or type(e).__name__

@@ -1,0 +1,115 @@
+"""A transport with the ICD section 1 wire model applied: the emulator's side of a port.
+
+``receive()`` gives bytes with their wire-completion times a_j (paced ports)
+or their read times (a real UART).  ``send(data, start)`` schedules a reply
+whose first start bit is at ``start``: byte k is written at
+start + (k+1)*T_byte on an absolute schedule (paced), or the whole frame at
+``start`` (a real UART paces itself).  No byte is ever written early.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import heapq
+import itertools
+import time
+
+from ..uart import UartRx, UartTx
+from .clock import Clock
+from .transport import Transport
+
+
+class WirePort:
+    def __init__(self, transport: Transport, baud: int = 9600, paced: bool | None = None,
+                 clock: Clock | None = None) -> None:
+        self.transport = transport
+        self.paced = transport.paced if paced is None else paced
+        self.rx = UartRx(baud, self.paced)
+        self.tx = UartTx(baud, self.paced)
+        self.t_byte = self.rx.t_byte
+        self.clock = clock or Clock()
+        self._heap: list[tuple[float, int, bytes]] = []
+        self._seq = itertools.count()
+        self._wake = asyncio.Event()
+        self._writer: asyncio.Task[None] | None = None
+        self.bytes_sent = 0
+
+    async def receive(self) -> tuple[bytes, list[float]]:
+        data, r = await self.transport.read()
+        return data, self.rx.arrive(len(data), r)
+
+    def send(self, data: bytes, start: float) -> list[float]:
+        """Schedule ``data`` to start at ``start``; returns each byte's completion time."""
+        times = self.tx.schedule(len(data), start)
+        if not self.paced and data:
+            times = [max(start, self.tx.busy_until - len(data) * self.t_byte)] * len(data)
+        for b, t in zip(data, times, strict=True):
+            heapq.heappush(self._heap, (t, next(self._seq), bytes([b])))
+        if self._writer is None or self._writer.done():
+            self._writer = asyncio.get_running_loop().create_task(self._write_loop())
+        self._wake.set()
+        return times
+
+    def send_raw_at(self, data: bytes, t: float) -> None:
+        """Write ``data`` at time ``t`` outside the reply schedule (fault injection)."""
+        heapq.heappush(self._heap, (t, next(self._seq), bytes(data)))
+        if self._writer is None or self._writer.done():
+            self._writer = asyncio.get_running_loop().create_task(self._write_loop())
+        self._wake.set()
+
+    @property
+    def idle(self) -> bool:
+        return not self._heap
+
+    async def flush(self) -> None:
+        """Wait until every scheduled byte is written."""
+        while self._heap:
+            await self.clock.sleep_until(max(t for t, _, _ in self._heap))
+            await asyncio.sleep(0)
+
+    async def _write_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        virtual = getattr(loop, "virtual", False)
+        spin = 0.0 if virtual else self.clock.spin_s
+        while True:
+            if not self._heap:
+                self._wake.clear()
+                await self._wake.wait()
+                continue
+            t = self._heap[0][0]
+            if loop.time() < t - spin:
+                # one future, resolved by the timer or by send() (an earlier byte)
+                self._wake.clear()
+                fut = loop.create_future()
+                handle = loop.call_at(t - spin, _resolve, fut)
+                waiter = loop.create_task(self._wake.wait())
+                waiter.add_done_callback(lambda _w, f=fut: _resolve(f))
+                try:
+                    await fut
+                finally:
+                    handle.cancel()
+                    waiter.cancel()
+                continue
+            if not virtual:
+                while time.monotonic() < t:
+                    pass
+            now = loop.time()
+            chunk = bytearray()
+            while self._heap and self._heap[0][0] <= now:
+                chunk += heapq.heappop(self._heap)[2]
+            try:
+                self.transport.write(bytes(chunk))
+                self.bytes_sent += len(chunk)
+            except ConnectionError:
+                self._heap.clear()
+                return
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.cancel()
+        self.transport.close()
+
+
+def _resolve(fut: asyncio.Future[None]) -> None:
+    if not fut.done():
+        fut.set_result(None)

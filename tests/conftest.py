@@ -1,0 +1,36 @@
+from __future__ import annotations
+
+import json
+import os
+import selectors
+from pathlib import Path
+
+import pytest
+
+DATA = Path(__file__).parent / "data"
+SHARED_VECTORS = Path(__file__).resolve().parents[2] / "shared" / "icd_vectors.json"
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--soak", action="store_true", help="run long real-time soak tests")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if config.getoption("--soak") or os.environ.get("HIL_SOAK"):
+        return
+    skip = pytest.mark.skip(reason="soak test: run with --soak or HIL_SOAK=1")
+    for item in items:
+        if "soak" in item.keywords:
+            item.add_marker(skip)
+
+
+def pytest_asyncio_loop_factories(config, item):  # noqa: ANN001 - pytest-asyncio hook
+    """Every async test runs on the select-based loop (precise timers, see protocols.link.clock)."""
+    import asyncio
+
+    return {"select": lambda: asyncio.SelectorEventLoop(selectors.SelectSelector())}
+
+
+@pytest.fixture(scope="session")
+def icd_vectors() -> dict:
+    return json.loads((DATA / "icd_vectors.json").read_text())

@@ -1,0 +1,254 @@
+"""ICD sections 2 and 3: golden vectors, round trips, deframing and recovery."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from protocols import board1, board2
+from protocols.checksum import chk
+from protocols.errors import LocalProtocolError
+from protocols.events import ChecksumFailed, FrameReceived, FrameTimedOut, StrayBytesDiscarded
+
+from .conftest import DATA, SHARED_VECTORS
+
+
+def test_vendored_vectors_match_shared_icd():
+    if not SHARED_VECTORS.exists():
+        pytest.skip("../shared/icd_vectors.json not beside the checkout")
+    assert json.loads(SHARED_VECTORS.read_text()) == json.loads(
+        (DATA / "icd_vectors.json").read_text())
+
+
+# -- golden vectors -----------------------------------------------------------
+def test_board1_command_vectors(icd_vectors):
+    for v in icd_vectors["board1_command"]:
+        cmd = board1.Command(**v["fields"])
+        assert cmd.encode().hex(" ") == v["hex"], v["name"]
+        assert board1.Command.decode(bytes.fromhex(v["hex"])) == cmd
+
+
+def test_board1_reply_vectors(icd_vectors):
+    for v in icd_vectors["board1_reply"]:
+        rep = board1.Reply(**v["fields"])
+        assert rep.encode().hex(" ") == v["hex"], v["name"]
+        assert board1.Reply.decode(bytes.fromhex(v["hex"])) == rep
+
+
+def test_board2_reply_vectors(icd_vectors):
+    kinds = {"41": "all", "48": "heading", "50": "position", "5a": "zeroed", "56": "version",
+             "3f": "nak"}
+    for v in icd_vectors["board2_reply"]:
+        raw = bytes.fromhex(v["hex"])
+        rep = board2.Reply.decode(raw)
+        assert rep.kind == kinds[v["request"]]
+        assert rep.fields() == v["fields"], v["name"]
+        assert board2.Reply(kind=rep.kind, **v["fields"]).encode() == raw
+
+
+def _all_golden(icd_vectors):
+    for v in icd_vectors["board1_command"]:
+        yield board1.command_deframer, bytes.fromhex(v["hex"])
+    for v in icd_vectors["board1_reply"]:
+        yield board1.reply_deframer, bytes.fromhex(v["hex"])
+    for v in icd_vectors["board2_reply"]:
+        yield board2.reply_deframer, bytes.fromhex(v["hex"])
+
+
+def _frames(events):
+    return [e.raw for e in events if isinstance(e, FrameReceived)]
+
+
+@pytest.mark.parametrize("how", ["whole", "halves", "bytewise", "after_garbage"])
+def test_golden_frames_through_deframers(icd_vectors, how):
+    for make, raw in _all_golden(icd_vectors):
+        d = make()
+        if how == "whole":
+            ev = d.feed(raw, 0.0)
+        elif how == "halves":
+            ev = d.feed(raw[: len(raw) // 2], 0.0) + d.feed(raw[len(raw) // 2:], 0.0)
+        elif how == "bytewise":
+            ev = [e for i, b in enumerate(raw) for e in d.feed(bytes([b]), i * 1e-3)]
+        else:
+            ev = d.feed(b"\x00\x13\x37\xff" + raw, 0.0)
+            assert isinstance(ev[0], StrayBytesDiscarded)
+        assert _frames(ev) == [raw], (make, raw.hex())
+
+
+def test_checksum_rule():
+    assert chk(bytes.fromhex("a5318080")) == 0x2A
+    assert chk(b"") == 0
+
+
+def test_out_of_range_fields_are_local_errors():
+    with pytest.raises(LocalProtocolError):
+        board1.Command(seq=16).encode()
+    with pytest.raises(LocalProtocolError):
+        board1.Command(seq=0, pwm1=256).encode()
+    with pytest.raises(LocalProtocolError):
+        board2.Reply(kind="all", hdg=900, x=40000, y=0).encode()
+
+
+# -- property tests -------------------------------------------------------------
+u8, u16, i16 = st.integers(0, 255), st.integers(0, 65535), st.integers(-32768, 32767)
+bit = st.integers(0, 1)
+
+
+@given(seq=st.integers(0, 15), dir1=bit, dir2=bit, brake=bit, zero=bit, pwm1=u8, pwm2=u8)
+def test_command_roundtrip(**f):
+    c = board1.Command(**f)
+    raw = c.encode()
+    assert len(raw) == 5 and raw[0] == 0xA5 and sum(raw) % 256 == 0
+    assert board1.Command.decode(raw) == c
+
+
+@given(seq=st.integers(0, 15), wdt=bit, cerr=bit, enc1=u16, enc2=u16)
+def test_reply_roundtrip(**f):
+    r = board1.Reply(**f)
+    raw = r.encode()
+    assert len(raw) == 7 and raw[1] & 0x0C == 0
+    assert board1.Reply.decode(raw) == r
+
+
+board2_replies = st.one_of(
+    st.builds(board2.Reply, kind=st.just("all"), hdg=st.integers(0, 3599), x=i16, y=i16,
+              hdg_invalid=bit, pos_lost=bit),
+    st.builds(board2.Reply, kind=st.just("heading"), hdg=st.integers(0, 3599), hdg_invalid=bit,
+              pos_lost=bit),
+    st.builds(board2.Reply, kind=st.just("position"), x=i16, y=i16, hdg_invalid=bit,
+              pos_lost=bit),
+    st.builds(board2.Reply, kind=st.just("zeroed"), hdg_invalid=bit, pos_lost=bit),
+    st.builds(board2.Reply, kind=st.just("version"), major=u8, minor=u8),
+    st.builds(board2.Reply, kind=st.just("nak"), byte=u8),
+)
+
+
+@given(board2_replies)
+def test_board2_roundtrip(r):
+    raw = r.encode()
+    assert sum(raw) % 256 == 0 and len(raw) == board2.REPLY_LENGTHS[raw[0]]
+    assert board2.Reply.decode(raw) == r
+
+
+ANY_DEFRAMER = [board1.command_deframer, board1.reply_deframer, board2.reply_deframer]
+
+
+@pytest.mark.parametrize("make", ANY_DEFRAMER)
+@given(data=st.binary(max_size=400), split=st.integers(1, 17))
+@settings(max_examples=200)
+def test_random_streams_never_raise_and_stay_bounded(make, data, split):
+    d = make()
+    longest = max(board2.REPLY_LENGTHS.values())
+    for i in range(0, len(data), split):
+        for e in d.feed(data[i:i + split], i * 1e-3):
+            assert isinstance(e, FrameReceived | ChecksumFailed | FrameTimedOut
+                              | StrayBytesDiscarded)
+        assert len(d.pending) < longest
+    d.handle_timer(10.0)
+    d.reset()
+
+
+@given(garbage=st.binary(max_size=60), r=board2_replies)
+@settings(max_examples=300)
+def test_valid_frame_after_garbage_is_recovered_board2(garbage, r):
+    """After any garbage, a reply is recovered by the end of the exchange (the reset at the
+    deadline), unless garbage plus a prefix of the reply happen to sum to a valid frame
+    that swallows it (a 1-in-256 accident of any 8-bit checksum, excluded here)."""
+    raw = r.encode()
+    d = board2.reply_deframer()
+    ev = d.feed(garbage + raw, 0.0) + d.reset()
+    frames = _frames(ev)
+    stream = garbage + raw
+    spurious = [f for f in frames if f != raw]
+    if spurious and not frames[-1:] == [raw]:
+        end = len(garbage)
+        assume(any(stream.find(f) < end < stream.find(f) + len(f) for f in spurious) is False)
+    assert frames[-1] == raw and _last_frame(ev) == r
+
+
+def _last_frame(ev):
+    return [e.frame for e in ev if isinstance(e, FrameReceived)][-1]
+
+
+@given(garbage=st.binary(max_size=60), seq=st.integers(0, 15), pwm=u8)
+def test_valid_command_after_garbage_is_recovered(garbage, seq, pwm):
+    cmd = board1.Command(seq=seq, dir1=1, pwm1=pwm, pwm2=pwm)
+    ev = board1.command_deframer(None).feed(garbage + cmd.encode(), 0.0)
+    assert _last_frame(ev) == cmd
+
+
+# An independent statement of the ICD section 2 receiver rule, written from the
+# text and applied to whole streams: hunt SYNC, take N bytes, good -> frame,
+# bad -> drop the first byte and hunt again from the next one.
+def _reference_frames(stream: bytes, sync: int, n: int) -> list[bytes]:
+    out, i = [], 0
+    while i < len(stream):
+        if stream[i] != sync:
+            i += 1
+            continue
+        cand = stream[i:i + n]
+        if len(cand) < n:
+            break
+        if sum(cand) % 256 == 0:
+            out.append(cand)
+            i += n
+        else:
+            i += 1
+    return out
+
+
+@given(st.lists(st.one_of(st.binary(min_size=1, max_size=6),
+                          st.builds(lambda s, p: board1.Command(seq=s, pwm1=p).encode(),
+                                    st.integers(0, 15), u8),
+                          st.sampled_from([b"\xa5", b"\xa5\xa5", b"\xa5\x00\x00"])),
+                max_size=30))
+@settings(max_examples=300)
+def test_resync_rule_matches_icd_byte_for_byte(chunks):
+    stream = b"".join(chunks)
+    d = board1.command_deframer(None)
+    got = _frames(d.feed(stream, 0.0))
+    assert got == _reference_frames(stream, 0xA5, 5)
+
+
+def test_bad_checksum_drops_only_first_byte():
+    good = board1.Command(seq=1, pwm1=10).encode()
+    bad = bytes([0xA5]) + good[:4]  # an 0xA5 swallowing the real frame's first four bytes
+    ev = board1.command_deframer().feed(bad + good[4:], 0.0)
+    kinds = [type(e) for e in ev]
+    assert ChecksumFailed in kinds
+    assert _frames(ev) == [good]
+
+
+def test_partial_frame_timeout_5ms():
+    d = board1.command_deframer()
+    raw = board1.Command(seq=2).encode()
+    assert d.feed(raw[:3], [0.0, 0.001, 0.002]) == []
+    assert d.next_deadline() == pytest.approx(0.007)
+    assert d.handle_timer(0.0069) == []
+    ev = d.handle_timer(0.007)
+    assert [type(e) for e in ev] == [FrameTimedOut] and ev[0].raw == raw[:3]
+    # a gap longer than 5 ms inside a frame also drops it when the next byte comes
+    ev = d.feed(raw[:2], [1.0, 1.001]) + d.feed(raw[2:], [1.0071, 1.0072, 1.0073])
+    assert FrameTimedOut in [type(e) for e in ev] and _frames(ev) == []
+    # a gap of exactly 5 ms is not a timeout
+    ev = d.feed(raw[:2], [2.0, 2.001]) + d.feed(raw[2:], [2.006, 2.007, 2.008])
+    assert _frames(ev) == [raw]
+
+
+def test_heading_convention():
+    import math
+    assert board2.heading_to_hdg(0.0) == 900  # facing east
+    assert board2.heading_to_hdg(math.pi / 2) == 0  # north
+    assert board2.heading_to_hdg(-math.pi / 2) == 1800
+    assert board2.heading_to_hdg(math.radians(90.04)) == 0  # 3599.6 rounds to 3600 -> 0
+    assert board2.hdg_to_heading(900) == pytest.approx(0.0)
+    assert board2.hdg_to_heading(0) == pytest.approx(math.pi / 2)
+
+
+def test_unwrap16():
+    assert board1.unwrap16(65530, 4) == 10
+    assert board1.unwrap16(4, 65530) == -10
+    assert board1.unwrap16(100, 100) == 0

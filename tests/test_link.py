@@ -1,0 +1,187 @@
+"""Link layer: the UART timing model, the clocks, and one contract over every transport."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+
+import pytest
+
+from protocols.errors import LinkError
+from protocols.link import Clock, PtyTransport, SerialTransport, memory_pair, run
+from protocols.link.wire import WirePort
+from protocols.uart import UartRx, UartTx, byte_time
+
+T = 10 / 9600
+
+
+def test_byte_time():
+    assert byte_time(9600) == pytest.approx(1.0416667e-3)
+    assert byte_time(19200) == pytest.approx(T / 2)
+    for bad in (0, -9600, 9600.5, "9600", True):
+        with pytest.raises(ValueError):
+            byte_time(bad)
+
+
+def test_rx_model_exact():
+    rx = UartRx(9600)
+    # five bytes read at once at r = 1.0: completion 1+T .. 1+5T
+    assert rx.arrive(5, 1.0) == pytest.approx([1.0 + (j + 1) * T for j in range(5)])
+    # a byte read before the previous one completed queues behind it
+    assert rx.arrive(1, 1.001) == pytest.approx([1.0 + 6 * T])
+    # a byte read long after starts from its read time
+    assert rx.arrive(1, 2.0) == pytest.approx([2.0 + T])
+    assert UartRx(9600, paced=False).arrive(3, 5.0) == [5.0, 5.0, 5.0]
+
+
+def test_tx_model_absolute_schedule_and_no_overlap():
+    tx = UartTx(9600)
+    first = tx.schedule(7, 10.0)
+    assert first == pytest.approx([10.0 + (k + 1) * T for k in range(7)])
+    # a reply wanted while the previous one is still going out starts when it ends
+    second = tx.schedule(7, 10.002)
+    assert second[0] == pytest.approx(10.0 + 8 * T)
+    assert tx.busy_until == pytest.approx(10.0 + 14 * T)
+    # absolute: 10,000 bytes drift by nothing beyond float rounding
+    long = UartTx(9600).schedule(10_000, 0.0)
+    assert long[-1] == pytest.approx(10_000 * T, abs=1e-9)
+
+
+def test_virtual_clock_jumps_and_is_exact():
+    async def main():
+        c = Clock()
+        t0 = c.now()
+        marks = []
+        for k in range(1, 6):
+            await c.sleep_until(t0 + k * 0.02)
+            marks.append(c.now() - t0)
+        return marks
+
+    import time
+    w0 = time.monotonic()
+    marks = run(main, virtual=True)
+    assert marks == pytest.approx([0.02, 0.04, 0.06, 0.08, 0.10], abs=1e-12)
+    assert time.monotonic() - w0 < 0.5
+
+
+def test_virtual_time_is_deterministic():
+    async def main():
+        a, b = memory_pair()
+        port = WirePort(a, 9600)
+        log = []
+
+        async def reader():
+            while len(log) < 20:
+                data, t = await b.read()
+                log.append((data, t))
+
+        task = asyncio.ensure_future(reader())
+        for i in range(4):
+            port.send(bytes(range(5)), Clock.now() + i * 0.003)
+        await task
+        return log
+
+    one, two = run(main, virtual=True), run(main, virtual=True)
+    assert one == two
+    times = [t for _, t in one]
+    assert times == sorted(times)
+    gaps = [b - a for a, b in zip(times, times[1:])]
+    assert min(gaps) == pytest.approx(T, rel=1e-9)
+
+
+@pytest.mark.asyncio
+async def test_real_clock_never_early():
+    import time
+    c = Clock()
+    late = []
+    for _ in range(50):
+        t = c.now() + 0.0013
+        await c.sleep_until(t)
+        now = time.monotonic()
+        assert now >= t
+        late.append(now - t)
+    late.sort()
+    assert late[len(late) // 2] < 0.001
+
+
+# -- one contract, every transport ---------------------------------------------
+async def _pair(kind):
+    if kind == "memory":
+        a, b = memory_pair("emu", "user")
+        return a, b, []
+    if kind == "pty":
+        emu = PtyTransport()
+        user = SerialTransport(emu.path, 9600)
+        return emu, user, [emu, user]
+    if kind == "loop":
+        t = SerialTransport("loop://", 9600)
+        return t, t, [t]
+    raise AssertionError(kind)
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("kind", ["memory", "pty", "loop"])
+async def test_transport_contract(kind):
+    a, b, closers = await _pair(kind)
+    try:
+        payload = bytes(range(256)) * 4
+        a.write(payload)
+        got = bytearray()
+        stamps = []
+        while len(got) < len(payload):
+            data, t = await asyncio.wait_for(b.read(), 2.0)
+            got += data
+            stamps.append(t)
+        assert bytes(got) == payload
+        assert stamps == sorted(stamps)
+        if kind != "loop":
+            b.write(b"\x5a\x00")
+            data, _ = await asyncio.wait_for(a.read(), 2.0)
+            assert data == b"\x5a\x00"
+    finally:
+        for c in closers:
+            c.close()
+
+
+@pytest.mark.asyncio
+async def test_pty_user_side_sees_link_error_when_emulator_goes():
+    emu = PtyTransport()
+    user = SerialTransport(emu.path, 9600)
+    emu.close()
+    with pytest.raises(LinkError) as ei:
+        await asyncio.wait_for(user.read(), 2.0)
+    assert ei.value.port == emu.path
+    user.close()
+
+
+@pytest.mark.asyncio
+async def test_memory_hook_can_corrupt():
+    a, b = memory_pair()
+    a.hook = lambda d: bytes(x ^ 0x01 for x in d)
+    a.write(b"\x00\x10")
+    assert (await b.read())[0] == b"\x01\x11"
+
+
+@pytest.mark.asyncio
+async def test_serial_open_failure_is_link_error():
+    with pytest.raises(LinkError) as ei:
+        SerialTransport("/dev/does-not-exist-hil", 9600)
+    assert "/dev/does-not-exist-hil" in str(ei.value)
+    assert isinstance(ei.value, ConnectionError)
+
+
+@pytest.mark.asyncio
+async def test_pacing_is_ours_on_ptys_and_urls_not_on_uarts():
+    from protocols.link.transport import _is_real_uart
+    assert not _is_real_uart("/dev/null")  # a char device, not a serial driver
+    assert not _is_real_uart("loop://")
+    emu = PtyTransport()
+    try:
+        assert not _is_real_uart(emu.path)
+        user = SerialTransport(emu.path, 9600)
+        assert user.paced
+        user.close()
+    finally:
+        emu.close()
+    if os.path.exists("/dev/ttyS0"):
+        assert _is_real_uart("/dev/ttyS0")

@@ -1,0 +1,1 @@
+"""The ``hil`` command line and the bench tools."""
