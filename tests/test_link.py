@@ -85,7 +85,7 @@ def test_virtual_time_is_deterministic():
     assert one == two
     times = [t for _, t in one]
     assert times == sorted(times)
-    gaps = [b - a for a, b in zip(times, times[1:])]
+    gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
     assert min(gaps) == pytest.approx(T, rel=1e-9)
 
 

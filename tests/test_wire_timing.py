@@ -62,7 +62,7 @@ async def _exchange_series(baud: int, n_req: int, n_rep: int, rounds: int, t_fw:
         assert len(stamps) == n_rep
         for k, s in enumerate(stamps):
             early.append(r["t_req"] + n_req * T + t_fw + (k + 1) * T - s)
-        spacings += [b - a for a, b in zip(stamps, stamps[1:])]
+        spacings += [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
     return early, spacings
 
 

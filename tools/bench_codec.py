@@ -33,9 +33,9 @@ def measure(number: int) -> dict[str, dict[str, dict[str, float]]]:
     for codec, fields in samples():
         raw = codec.build_fields(fields)
         for form, compiled in (("plain", False), ("compiled", True)):
-            b = min(timeit.repeat(lambda c=compiled: codec.build_fields(fields, c),
+            b = min(timeit.repeat(lambda c=compiled, k=codec, f=fields: k.build_fields(f, c),
                                   number=number, repeat=3)) / number * 1e6
-            p = min(timeit.repeat(lambda c=compiled: codec.parse_fields(raw, c),
+            p = min(timeit.repeat(lambda c=compiled, k=codec, r=raw: k.parse_fields(r, c),
                                   number=number, repeat=3)) / number * 1e6
             res[form]["build"][codec.name] = round(b, 2)
             res[form]["parse"][codec.name] = round(p, 2)

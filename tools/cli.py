@@ -30,7 +30,8 @@ class Parser(argparse.ArgumentParser):
 
 def build_parser() -> Parser:
     p = Parser(prog="hil", description="pc104-hil: hardware-in-the-loop rig for the PC104 robot")
-    p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
+    p.add_argument("--debug", action="store_true",
+                   help="show tracebacks instead of one-line errors")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
     for name in SUBCOMMANDS:
@@ -72,7 +73,8 @@ def point(text: str) -> tuple[float, float]:
             raise ValueError
         x, y = (float(p) for p in parts)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected two numbers X,Y in metres, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected two numbers X,Y in metres, got {text!r}") from None
     if not all(abs(v) < float("inf") for v in (x, y)):
         raise argparse.ArgumentTypeError(f"expected finite numbers, got {text!r}")
     return x, y

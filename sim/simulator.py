@@ -1,0 +1,426 @@
+"""The world simulator: one robot, its motors, error models, sensors and the world.
+
+Time is a fixed grid of ``step_s`` (default 1 ms).  An input given at time t
+takes effect from the first grid point at or after t; a reading at time t is
+the state at the last grid point at or before t.  ``advance_to(t)`` computes
+lazily, one constant-input segment at a time (see ``sim.kinematics``), and
+every random draw is indexed by step or sample number, so the trajectory is
+bit-identical for the same scenario, seed and inputs however the caller
+splits its queries.
+
+Frames: world x east, y north, theta counter-clockwise from +x; robot frame x
+forward, y left.  Wheel speeds are surface speeds, + drives the robot forward
+(the board I emulator maps the ICD's mirrored left motor onto this).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .geometry import World
+from .kinematics import StepNoise, arcs, lag, running, wrap
+from .scenario import Scenario
+
+IR_BEARINGS_DEG = (75.0, 45.0, 15.0, -15.0, -45.0, -75.0, 150.0, 180.0, -150.0)
+
+
+def sonar_bearings_deg() -> list[float]:
+    """ICD section 6: sonar k (1..8) at 78.75 - 22.5 (k - 1) degrees, + to the left."""
+    return [78.75 - 22.5 * (k - 1) for k in range(1, 9)]
+
+
+@dataclass(frozen=True, slots=True)
+class CollisionEvent:
+    t_s: float
+    x_m: float
+    y_m: float
+    obstacle: str
+
+
+@dataclass(frozen=True, slots=True)
+class WheelInput:
+    target_m_s: float = 0.0
+    mode: str = "coast"  # drive | coast | brake
+
+
+@dataclass
+class _Readings:
+    compass_deg: float = 0.0  # heading CW from north, quantised, last good value
+    compass_invalid: bool = False
+    stereo: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    stereo_t: float = -1.0
+    sonar: np.ndarray = field(default_factory=lambda: np.zeros(8))
+    sonar_t: float = -1.0
+    ir: np.ndarray = field(default_factory=lambda: np.zeros(9))
+    ir_t: float = -1.0
+    gyro_rad_s: float = 0.0
+    gyro_fault: bool = False
+
+
+class Simulator:
+    def __init__(self, scenario: Scenario, seed: int | None = None,
+                 log_every_steps: int = 10) -> None:
+        self.scenario = scenario
+        cfg = scenario.data
+        r, e, s = cfg["robot"], cfg["errors"], cfg["sensors"]
+        self.cfg, self.err, self.sens = r, e, s
+        self.seed = cfg["scenario"]["seed"] if seed is None else seed
+        self.dt = r["step_s"]
+        if self.dt > 0.001 + 1e-12:
+            raise ValueError("the internal step must be at most 1 ms")
+        self.radius = r["body_diameter_m"] / 2
+        self.wheel_circ = math.pi * r["wheel_diameter_m"]
+        self.track_true = r["track_m"] * (1 + e["track_width"])
+        self.scale_l = 1 + e["wheel_diameter_left"]
+        self.scale_r = 1 + e["wheel_diameter_right"]
+        self.v_max = r["top_speed_m_s"]
+        self.world = World.build(cfg["obstacles"])
+        self.patches = cfg["floor"]
+        self.windows = [(w["sensor"], w["start_s"], w["start_s"] + w["duration_s"])
+                        for w in cfg["faults"]]
+        self.forced: dict[str, bool] = {"hdg_invalid": False, "pos_lost": False,
+                                        "gyro_fault": False}
+        ss = np.random.SeedSequence(self.seed)
+        kids = ss.spawn(12)
+        rng = [np.random.default_rng(k) for k in kids]
+        self._slip_l, self._slip_r = StepNoise(rng[0]), StepNoise(rng[1])
+        self._pos_nx, self._pos_ny = StepNoise(rng[2]), StepNoise(rng[3])
+        self._pos_slip = StepNoise(rng[4], kind="uniform")
+        self._compass_n = StepNoise(rng[5])
+        self._gyro_n = StepNoise(rng[6])
+        self._stereo_n, self._sonar_n, self._ir_n = (StepNoise(rng[7]), StepNoise(rng[8]),
+                                                     StepNoise(rng[9]))
+        self._sonar_b = np.radians(sonar_bearings_deg())
+        self._ir_b = np.radians(IR_BEARINGS_DEG)
+        self._delta_phase = float(rng[10].uniform(0, 2 * np.pi))
+        # state after step self.k
+        x0, y0, th0 = scenario.start
+        self.k = 0
+        self.x, self.y, self.th = x0, y0, th0
+        self.w = np.zeros(2)  # wheel surface speeds (left, right), m/s, + forward
+        self.phi = np.zeros(2)  # nominal wheel rotation, metres of nominal surface
+        self.pos_acc = np.zeros(2)  # position sensor accumulated displacement (m)
+        self._inputs = (WheelInput(), WheelInput())
+        self._pending: list[tuple[int, WheelInput, WheelInput]] = []
+        self._anchor_k = 0
+        self._anchor_w = self.w.copy()
+        self._anchor_slip = (0.0, 0.0)
+        self._anchor_lost = False
+        self.read = _Readings()
+        self.collisions: list[CollisionEvent] = []
+        self._in_contact = False
+        self.log_every = log_every_steps
+        self.truth: list[tuple[float, float, float, float]] = [(0.0, x0, y0, th0)]
+        self.late_inputs = 0
+        self.path_length_m = 0.0
+        self._periods = {name: max(1, round(1.0 / (s[name]["rate_hz"] * self.dt)))
+                         for name in ("compass", "stereo", "ir", "sonar", "gyro")}
+        self._hist_len = self._periods["gyro"] + 2
+        self._th_hist = np.array([th0])
+        self._th_hist_end = 0
+        self._sample_all(0)
+
+    # -- time ---------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        return self.k * self.dt
+
+    def step_at_or_after(self, t: float) -> int:
+        return max(0, math.ceil(t / self.dt - 1e-9))
+
+    def step_at_or_before(self, t: float) -> int:
+        return max(0, math.floor(t / self.dt + 1e-9))
+
+    # -- inputs -------------------------------------------------------------------
+    def set_wheels(self, t: float, left: WheelInput, right: WheelInput) -> None:
+        """New wheel inputs, in effect from the first step at or after t."""
+        k = self.step_at_or_after(t)
+        if k <= self.k:
+            self.late_inputs += 1
+            k = self.k + 1
+        self._pending.append((k, left, right))
+        self._pending.sort(key=lambda p: p[0])
+
+    def set_pwm(self, t: float, dir_left_fwd: bool, dir_right_fwd: bool, brake: bool,
+                duty_left: int, duty_right: int) -> None:
+        """Bridge inputs: duty 0-255 per side, direction as robot-forward flags."""
+        self.set_wheels(t, self._bridge(dir_left_fwd, brake, duty_left),
+                        self._bridge(dir_right_fwd, brake, duty_right))
+
+    def _bridge(self, fwd: bool, brake: bool, duty: int) -> WheelInput:
+        if brake:
+            return WheelInput(0.0, "brake")
+        frac = duty / 255.0
+        db = self.cfg["deadband"]
+        if frac <= db:
+            return WheelInput(0.0, "coast")
+        v = (frac - db) / (1.0 - db) * self.v_max
+        return WheelInput(v if fwd else -v, "drive")
+
+    def set_wheel_speeds(self, t: float, left_m_s: float, right_m_s: float) -> None:
+        """Speed-controlled drive (the CAN platform's servo amplifiers)."""
+        lim = self.v_max
+        self.set_wheels(t, WheelInput(float(np.clip(left_m_s, -lim, lim)), "drive"),
+                        WheelInput(float(np.clip(right_m_s, -lim, lim)), "drive"))
+
+    def force(self, what: str, on: bool) -> None:
+        """Force a sensor fault on or off now (fault injection): hdg_invalid, pos_lost,
+        gyro_fault."""
+        if what not in self.forced:
+            raise ValueError(f"unknown sensor fault {what!r}")
+        self.forced[what] = on
+
+    # -- stepping -----------------------------------------------------------------
+    def advance_to(self, t: float) -> None:
+        self.advance_steps(self.step_at_or_before(t))
+
+    def advance_steps(self, k_target: int) -> None:
+        while self.k < k_target:
+            if self._pending and self._pending[0][0] == self.k + 1:
+                _, left, right = self._pending.pop(0)
+                self._inputs = (left, right)
+                self._reanchor()
+            end = k_target
+            if self._pending:
+                end = min(end, self._pending[0][0] - 1)
+            if self.patches:
+                block = 10
+                nxt = (self.k // block + 1) * block
+                if self.k % block == 0 and self._anchor_k != self.k:
+                    self._reanchor()
+                end = min(end, nxt)
+            if end <= self.k:
+                end = self.k + 1
+            self._segment(end)
+
+    def _reanchor(self) -> None:
+        self._anchor_k = self.k
+        self._anchor_w = self.w.copy()
+        self._anchor_slip = (self._patch_value("slip"), self._patch_value("slip"))
+        self._anchor_lost = self._in_patch("pos_lost")
+
+    def _tau(self, inp: WheelInput) -> float:
+        return {"drive": self.cfg["motor_tau_s"], "coast": self.cfg["coast_tau_s"],
+                "brake": self.cfg["brake_tau_s"]}[inp.mode]
+
+    def _segment(self, end: int) -> None:
+        k0, dt = self.k, self.dt
+        j = np.arange(k0 + 1 - self._anchor_k, end + 1 - self._anchor_k, dtype=float)
+        steps = np.arange(k0 + 1, end + 1)
+        tgt = np.array([self._inputs[0].target_m_s, self._inputs[1].target_m_s])
+        tau = np.array([self._tau(self._inputs[0]), self._tau(self._inputs[1])])
+        w, travel = lag(self._anchor_w, tgt, tau, dt, j)
+        sig = self.err["slip_sigma"]
+        slip_l = np.full(len(j), self._anchor_slip[0])
+        slip_r = np.full(len(j), self._anchor_slip[1])
+        if sig > 0:
+            slip_l = slip_l + np.abs(self._slip_l.get(k0, end)) * sig
+            slip_r = slip_r + np.abs(self._slip_r.get(k0, end)) * sig
+        g_l = travel[0] * self.scale_l * (1.0 - np.clip(slip_l, 0.0, 1.0))
+        g_r = travel[1] * self.scale_r * (1.0 - np.clip(slip_r, 0.0, 1.0))
+        dmax = self.err["delta_max_m_s"]
+        if dmax > 0:
+            tk = steps * dt
+            delta = dmax * np.sin(2 * np.pi * tk / self.err["delta_period_s"] + self._delta_phase)
+            g_l = g_l + delta * dt
+            g_r = g_r + delta * dt
+        one = np.ones(1)
+        xs, ys, ths = arcs(self.x * one, self.y * one, self.th * one, g_l[None], g_r[None],
+                           self.track_true * one)
+        xs, ys, ths = xs[0], ys[0], ths[0]
+        # wheel rotation (encoders count rotation, not ground travel)
+        phi_l = running(self.phi[0], travel[0])
+        phi_r = running(self.phi[1], travel[1])
+        # position sensor under the wheel-axis centre, world aligned
+        dx = np.diff(np.concatenate([[self.x], xs]))
+        dy = np.diff(np.concatenate([[self.y], ys]))
+        self.path_length_m += float(np.hypot(dx, dy).sum())
+        ps = self.sens["position"]
+        lost = self._window_mask("pos_lost", steps) | self._anchor_lost | self.forced["pos_lost"]
+        if ps["enabled"]:
+            gain = (1 + ps["scale_error"])
+            if ps["slip"] > 0:
+                gain = gain * (1 - ps["slip"] * self._pos_slip.get(k0, end))
+            mx, my = dx * gain, dy * gain
+            nz = ps["noise_m_per_sqrt_m"]
+            if nz > 0:
+                dist = np.sqrt(np.hypot(dx, dy))
+                mx = mx + nz * dist * self._pos_nx.get(k0, end)
+                my = my + nz * dist * self._pos_ny.get(k0, end)
+            mx = np.where(lost, 0.0, mx)
+            my = np.where(lost, 0.0, my)
+            self.pos_acc = np.array([running(self.pos_acc[0], mx)[-1],
+                                     running(self.pos_acc[1], my)[-1]])
+        self._pos_lost_now = bool(lost[-1]) if np.ndim(lost) else bool(lost)
+        # collisions
+        reach = self.radius + float(np.abs(travel).max(initial=0.0)) * len(j) * 1.5 + 0.01
+        if not self.world.empty and (self._in_contact or self.world.near(self.x, self.y, reach)):
+            clear, who = self.world.clearance(xs, ys)
+            contact = clear < self.radius
+            prev = np.concatenate([[self._in_contact], contact[:-1]])
+            for i in np.nonzero(contact & ~prev)[0]:
+                self.collisions.append(CollisionEvent(float(steps[i] * dt), float(xs[i]),
+                                                      float(ys[i]), self.world.names[who[i]]))
+            self._in_contact = bool(contact[-1])
+        # truth log
+        for i in np.nonzero(steps % self.log_every == 0)[0]:
+            self.truth.append((float(steps[i] * dt), float(xs[i]), float(ys[i]), float(ths[i])))
+        # commit the state
+        self.x, self.y, self.th = float(xs[-1]), float(ys[-1]), float(ths[-1])
+        self.w = w[:, -1].copy()
+        self.phi = np.array([phi_l[-1], phi_r[-1]])
+        # sensors sampled on their own grids, from the per-step arrays
+        self._sample_in(steps, xs, ys, ths)
+        self.k = end
+
+    # -- patches and windows ------------------------------------------------------------
+    def _patch_hits(self, kind: str) -> list[dict]:
+        return [p for p in self.patches if p["kind"] == kind
+                and math.hypot(self.x - p["x_m"], self.y - p["y_m"]) <= p["radius_m"]]
+
+    def _patch_value(self, kind: str) -> float:
+        hits = self._patch_hits(kind)
+        return max((p["slip"] for p in hits), default=0.0)
+
+    def _in_patch(self, kind: str) -> bool:
+        return bool(self._patch_hits(kind))
+
+    def _window_mask(self, what: str, steps: np.ndarray) -> np.ndarray:
+        m = np.zeros(len(steps), dtype=bool)
+        tk = steps * self.dt
+        for name, a, b in self.windows:
+            if name == what:
+                m |= (tk >= a) & (tk < b)
+        return m
+
+    def _fault_at(self, what: str, k: int) -> bool:
+        tk = k * self.dt
+        if self.forced[what]:
+            return True
+        return any(name == what and a <= tk < b for name, a, b in self.windows)
+
+    # -- sensors ---------------------------------------------------------------------
+    def _sample_in(self, steps: np.ndarray, xs: np.ndarray, ys: np.ndarray,
+                   ths: np.ndarray) -> None:
+        """Each sensor's latest sample in this segment (only the latest can be read; every
+        sample's noise is indexed by its sample number, so skipping is exact)."""
+        k0, k1 = int(steps[0]), int(steps[-1])
+        self._th_hist = np.concatenate([self._th_hist, ths])[-self._hist_len:]
+        self._th_hist_end = k1
+        for name, n in self._periods.items():
+            if not self.sens[name]["enabled"]:
+                continue
+            ks = (k1 // n) * n
+            if ks < k0:
+                continue
+            i = ks - k0
+            self._sample(name, ks, float(xs[i]), float(ys[i]), float(ths[i]))
+
+    def _theta_at(self, k: int) -> float:
+        back = self._th_hist_end - k
+        if back < 0 or back >= len(self._th_hist):
+            return float(self._th_hist[0])
+        return float(self._th_hist[-1 - back])
+
+    def _sample_all(self, k: int) -> None:
+        for name in self._periods:
+            if self.sens[name]["enabled"]:
+                self._sample(name, k, self.x, self.y, self.th)
+
+    def _sample(self, name: str, k: int, x: float, y: float, th: float) -> None:
+        n = self._periods[name]
+        idx = k // n
+        t = k * self.dt
+        c = self.sens[name]
+        if name == "compass":
+            invalid = self._fault_at("hdg_invalid", k) or any(
+                p["kind"] == "hdg_invalid" and math.hypot(x - p["x_m"], y - p["y_m"])
+                <= p["radius_m"] for p in self.patches)
+            self.read.compass_invalid = invalid
+            if invalid:
+                return  # HDG holds the last good value
+            err = c["bias_deg"] + c["noise_deg"] * float(self._compass_n.get(idx, idx + 1)[0])
+            if c["hard_iron_deg"]:
+                err += c["hard_iron_deg"] * math.sin(th + math.radians(c["hard_iron_phase_deg"]))
+            hdg = (90.0 - math.degrees(th) + err) % 360.0
+            res = c["resolution_deg"]
+            self.read.compass_deg = (round(hdg / res) * res) % 360.0
+        elif name == "gyro":
+            rate = (th - self._theta_at(k - n)) / (n * self.dt) if k >= n else 0.0
+            self.read.gyro_fault = self._fault_at("gyro_fault", k)
+            self.read.gyro_rad_s = rate + math.radians(
+                c["bias_deg_s"] + c["noise_deg_s"] * float(self._gyro_n.get(idx, idx + 1)[0]))
+        elif name == "stereo":
+            self.read.stereo = self._stereo(x, y, th, c, idx)
+            self.read.stereo_t = t
+        elif name == "sonar":
+            self.read.sonar = self._ranged(x, y, th, c, self._sonar_b, c["cone_deg"] / 2,
+                                           self._sonar_n, idx, no_echo=0.0)
+            self.read.sonar_t = t
+        elif name == "ir":
+            self.read.ir = self._ranged(x, y, th, c, self._ir_b, c["beam_deg"] / 2,
+                                        self._ir_n, idx, no_echo=c["max_range_m"])
+            self.read.ir_t = t
+
+    def _stereo(self, x: float, y: float, th: float, c: dict, idx: int) -> np.ndarray:
+        fov = math.radians(c["fov_deg"])
+        n = c["rays"]
+        rel = np.linspace(-fov / 2, fov / 2, n)
+        if self.world.empty:
+            return np.zeros((0, 2))
+        noise = self._stereo_n.get(idx * n, idx * n + n)
+        rng = self.world.raycast(x, y, th + rel, c["max_range_m"] * 1.5)
+        rng = rng + c["depth_noise_per_m2"] * np.where(np.isfinite(rng), rng, 0) ** 2 * noise
+        ok = np.isfinite(rng) & (rng >= c["min_range_m"]) & (rng <= c["max_range_m"])
+        return np.stack([rng[ok] * np.cos(rel[ok]), rng[ok] * np.sin(rel[ok])], axis=1)
+
+    def _ranged(self, x: float, y: float, th: float, c: dict, bearings: np.ndarray,
+                half_deg: float, noise_src: StepNoise, idx: int, no_echo: float) -> np.ndarray:
+        m = len(bearings)
+        out = np.full(m, no_echo)
+        if self.world.empty or not self.world.near(x, y, c["max_range_m"] + self.radius):
+            return out
+        a = th + bearings
+        ox, oy = x + self.radius * np.cos(a), y + self.radius * np.sin(a)
+        d = self.world.cone_ranges(ox, oy, a, math.radians(half_deg), c["max_range_m"])
+        noise = noise_src.get(idx * m, idx * m + m)
+        d = d + (c["noise_m"] + c["noise_rel"] * np.where(np.isfinite(d), d, 0)) * noise
+        hit = np.isfinite(d)
+        inside = hit & (d >= c["min_range_m"]) & (d <= c["max_range_m"])
+        out = np.where(inside, d, out)
+        too_close = hit & (d < c["min_range_m"])
+        # closer than the minimum: an IR ranger reads its minimum, a sonar hears no echo
+        out = np.where(too_close, c["min_range_m"] if no_echo else 0.0, out)
+        return out
+
+    # -- outputs ---------------------------------------------------------------------
+    def pose(self) -> tuple[float, float, float]:
+        return self.x, self.y, float(wrap(self.th))
+
+    def point_c(self) -> tuple[float, float]:
+        """The mass centre C, ``mass_centre_offset_m`` ahead of the wheel-axis centre."""
+        L = self.cfg["mass_centre_offset_m"]
+        return self.x + L * math.cos(self.th), self.y + L * math.sin(self.th)
+
+    def encoder_counts(self, counts_per_rev: int | None = None) -> tuple[int, int]:
+        """Wheel encoder counts (left, right), + when the wheel drives the robot forward."""
+        cpr = counts_per_rev or self.sens["encoders"]["counts_per_rev"]
+        per = self.wheel_circ / cpr
+        if not self.err["encoder_quantisation"]:
+            return self.phi[0] / per, self.phi[1] / per  # type: ignore[return-value]
+        return math.floor(self.phi[0] / per + 1e-9), math.floor(self.phi[1] / per + 1e-9)
+
+    def position_counts(self) -> tuple[float, float]:
+        """Position sensor displacement since power-up in metres (the board quantises)."""
+        return float(self.pos_acc[0]), float(self.pos_acc[1])
+
+    @property
+    def pos_lost(self) -> bool:
+        return getattr(self, "_pos_lost_now", False) or self.forced["pos_lost"] or self._fault_at(
+            "pos_lost", self.k)
+
+    def wheel_speeds(self) -> tuple[float, float]:
+        return float(self.w[0]), float(self.w[1])

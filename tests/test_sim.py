@@ -1,0 +1,355 @@
+"""World simulator: kinematics, error models, sensors, collisions, determinism, validation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from protocols.errors import ConfigError
+from sim import Simulator, load_scenario, scenario_names
+from sim.batch import BatchSim
+from sim.scenario import parse_scenario
+from sim.simulator import IR_BEARINGS_DEG, WheelInput, sonar_bearings_deg
+
+
+def bare(**extra) -> dict:
+    """A scenario with every error and noise off."""
+    raw = {
+        "scenario": {"name": "t", "seed": 3},
+        "robot": {"start": {"x_m": 0.0, "y_m": 0.0, "theta_deg": 0.0}},
+        "errors": {"slip_sigma": 0.0},
+        "sensors": {"compass": {"noise_deg": 0.0}, "position": {"noise_m_per_sqrt_m": 0.0},
+                    "gyro": {"noise_deg_s": 0.0}, "stereo": {"depth_noise_per_m2": 0.0},
+                    "sonar": {"noise_m": 0.0, "noise_rel": 0.0},
+                    "ir": {"noise_m": 0.0, "noise_rel": 0.0}},
+    }
+    for k, v in extra.items():
+        d = raw
+        *head, last = k.split("__")
+        for h in head:
+            d = d.setdefault(h, {})
+        d[last] = v
+    return raw
+
+
+def sim_of(raw: dict, seed: int | None = None) -> Simulator:
+    return Simulator(parse_scenario(raw, "test"), seed=seed)
+
+
+def drive(sim: Simulator, left: float, right: float, seconds: float, t0: float = 0.0) -> None:
+    sim.set_wheels(t0, WheelInput(left, "drive"), WheelInput(right, "drive"))
+    sim.advance_to(t0 + seconds)
+
+
+# -- kinematics ---------------------------------------------------------------------
+def test_straight_line_with_equal_wheels():
+    s = sim_of(bare())
+    drive(s, 0.3, 0.3, 5.0)
+    x, y, th = s.pose()
+    tau = s.cfg["motor_tau_s"]
+    assert y == pytest.approx(0.0, abs=1e-12) and th == pytest.approx(0.0, abs=1e-12)
+    # exact first-order lag: distance = v (t - tau (1 - e^(-t/tau)))
+    assert x == pytest.approx(0.3 * (5.0 - tau * (1 - math.exp(-5.0 / tau))), rel=1e-9)
+
+
+def test_circle_radius_for_unequal_speeds():
+    s = sim_of(bare())
+    vl, vr = 0.2, 0.3
+    b = s.track_true
+    drive(s, vl, vr, 0.5)  # let the lag settle
+    pts = []
+    for k in range(1, 40):
+        s.advance_to(0.5 + 0.25 * k)
+        pts.append(s.pose()[:2])
+    pts = np.array(pts)
+    R_theory = b / 2 * (vr + vl) / (vr - vl)
+    # centre: least-squares circle fit
+    A = np.c_[2 * pts, np.ones(len(pts))]
+    c = np.linalg.lstsq(A, (pts ** 2).sum(axis=1), rcond=None)[0]
+    R_fit = math.sqrt(c[2] + c[0] ** 2 + c[1] ** 2)
+    assert R_fit == pytest.approx(R_theory, rel=1e-6)
+
+
+def test_turning_on_the_spot():
+    s = sim_of(bare())
+    drive(s, -0.1, 0.1, 3.0)
+    x, y, _ = s.pose()
+    assert math.hypot(x, y) < 1e-12
+    tau = s.cfg["motor_tau_s"]
+    expected = 2 * 0.1 * (3.0 - tau * (1 - math.exp(-3.0 / tau))) / s.track_true
+    assert s.th == pytest.approx(expected, rel=1e-9)
+
+
+def test_mirrored_pwm_mapping_and_deadband():
+    s = sim_of(bare())
+    s.set_pwm(0.0, True, True, False, 255, 255)
+    s.advance_to(1.0)
+    assert s.wheel_speeds()[0] == pytest.approx(s.v_max, rel=1e-6)  # full duty = top speed
+    s.set_pwm(1.0, True, True, False, 5, 5)  # under the 4 % deadband: coasts
+    s.advance_to(2.0)
+    assert abs(s.wheel_speeds()[0]) < 1e-3
+    s.set_pwm(2.0, False, True, True, 255, 255)  # brake overrides PWM
+    s.advance_to(2.1)
+    assert s.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-6)
+
+
+# -- error models: each changes what it should and nothing else ----------------------
+def _run(raw, seconds=4.0, vl=0.3, vr=0.3):
+    s = sim_of(raw)
+    drive(s, vl, vr, seconds)
+    return s
+
+
+def test_wheel_diameter_error_bends_path_but_not_encoders():
+    ref, err = _run(bare()), _run(bare(errors__wheel_diameter_left=0.02))
+    assert err.encoder_counts() == ref.encoder_counts()
+    assert err.th < -0.01  # larger left wheel turns the robot right
+    assert err.x != ref.x
+
+
+def test_track_error_changes_turn_rate_only():
+    ref, err = _run(bare()), _run(bare(errors__track_width=0.1))
+    assert err.pose() == pytest.approx(ref.pose(), abs=1e-12)  # straight line unchanged
+    ref, err = _run(bare(), vl=-0.1, vr=0.1), _run(bare(errors__track_width=0.1), vl=-0.1, vr=0.1)
+    assert err.th == pytest.approx(ref.th / 1.1, rel=1e-9)
+    assert err.encoder_counts() == ref.encoder_counts()
+
+
+def test_encoder_quantisation():
+    q = _run(bare(), seconds=0.37)
+    c = _run(bare(errors__encoder_quantisation=False), seconds=0.37)
+    assert all(isinstance(v, int) for v in q.encoder_counts())
+    assert q.encoder_counts()[0] == math.floor(c.encoder_counts()[0])
+    assert q.encoder_counts()[0] != c.encoder_counts()[0]
+    assert q.pose() == c.pose()
+    # 200 counts per wheel revolution
+    rev = math.pi * q.cfg["wheel_diameter_m"]
+    assert q.encoder_counts()[0] == math.floor(q.phi[0] / (rev / 200) + 1e-9)
+    assert q.encoder_counts(2048)[0] == math.floor(q.phi[0] / (rev / 2048) + 1e-9)
+
+
+def test_random_slip_shortens_travel_not_encoder_counts():
+    ref, slip = _run(bare()), _run(bare(errors__slip_sigma=0.05))
+    assert slip.encoder_counts() == ref.encoder_counts()
+    assert slip.x < ref.x * 0.99
+    a, b = _run(bare(errors__slip_sigma=0.05)), _run(bare(errors__slip_sigma=0.05))
+    assert a.pose() == b.pose()
+
+
+def test_slip_patch_only_inside_the_patch():
+    patch = [{"kind": "slip", "x_m": 1.0, "y_m": 0.0, "radius_m": 0.3, "slip": 0.5}]
+    ref = _run(bare(), seconds=6.0)
+    s = sim_of({**bare(), "floor": patch})
+    drive(s, 0.3, 0.3, 2.0)
+    early = s.x
+    ref_early = _run(bare(), seconds=2.0).x
+    assert early == ref_early  # before the patch: identical
+    s.advance_to(6.0)
+    assert s.x < ref.x - 0.1
+
+
+def test_delta_disturbance_bounded_and_encoders_untouched():
+    raw = bare(errors__delta_max_m_s=0.01, errors__delta_period_s=2.0)
+    ref, d = _run(bare(), seconds=6.0), _run(raw, seconds=6.0)
+    assert d.encoder_counts() == ref.encoder_counts()
+    assert abs(d.x - ref.x) <= 0.01 * 6.0 + 1e-9
+    assert d.x != ref.x
+    assert d.th == pytest.approx(ref.th, abs=1e-12)  # equal on both wheels: no turn
+
+
+# -- sensors ----------------------------------------------------------------------------
+def _with_obstacles(obstacles, **extra):
+    return sim_of({**bare(**extra), "obstacles": obstacles})
+
+
+def _expected_sonars(bearing_deg, dist, r):
+    ang_r = math.degrees(math.asin(r / dist))
+    out = set()
+    for k, b in enumerate(sonar_bearings_deg(), start=1):
+        if abs(bearing_deg - b) < 12.5 + ang_r - 0.3:
+            out.add(k)
+    return out
+
+
+@pytest.mark.parametrize("bearing", [0.0, 30.0, -45.0, 70.0, 11.25, -78.0])
+def test_sonar_sees_obstacle_exactly_in_covering_cones(bearing):
+    d, r = 2.0, 0.05
+    ob = [{"type": "circle", "x_m": d * math.cos(math.radians(bearing)),
+           "y_m": d * math.sin(math.radians(bearing)), "radius_m": r}]
+    s = _with_obstacles(ob)
+    s.advance_to(0.1)
+    seen = {k + 1 for k, v in enumerate(s.read.sonar) if v > 0}
+    assert seen == _expected_sonars(bearing, d, r)
+    for k in seen:
+        assert 1.7 < s.read.sonar[k - 1] < 2.0
+
+
+def test_sonar_range_limits():
+    near = _with_obstacles([{"type": "circle", "x_m": 0.25, "y_m": 0.0, "radius_m": 0.02}])
+    far = _with_obstacles([{"type": "circle", "x_m": 12.0, "y_m": 0.0, "radius_m": 0.2}])
+    for s in (near, far):
+        s.advance_to(0.1)
+        assert not np.any(s.read.sonar > 0)  # 0 means no echo
+
+
+@pytest.mark.parametrize("dist,seen", [(0.4, False), (1.0, True), (5.5, True), (7.0, False)])
+def test_stereo_range_limits(dist, seen):
+    s = _with_obstacles([{"type": "circle", "x_m": dist + 0.1, "y_m": 0.0, "radius_m": 0.1}])
+    s.advance_to(0.1)
+    pts = s.read.stereo
+    assert (len(pts) > 0) == seen
+    if seen:
+        assert pts[:, 0].min() == pytest.approx(dist, abs=1e-6)  # robot frame, x forward
+
+
+def test_stereo_depth_noise_grows_with_range_squared():
+    def spread(dist):
+        s = _with_obstacles([{"type": "wall", "from_m": [dist, -3.0], "to_m": [dist, 3.0]}],
+                            sensors__stereo__depth_noise_per_m2=0.01)
+        vals = []
+        for k in range(1, 60):
+            s.advance_to(k / 15)
+            pts = s.read.stereo
+            vals.append(pts[len(pts) // 2, 0] - dist)
+        return np.std(vals)
+    assert spread(4.0) / spread(1.0) == pytest.approx(16.0, rel=0.5)
+
+
+def test_ir_layout_six_front_three_behind():
+    front = [b for b in IR_BEARINGS_DEG if abs(b) < 90]
+    assert len(IR_BEARINGS_DEG) == 9 and len(front) == 6
+    s = _with_obstacles([{"type": "wall", "from_m": [-0.6, -2], "to_m": [-0.6, 2]}])
+    s.advance_to(0.1)
+    hits = {b for b, v in zip(IR_BEARINGS_DEG, s.read.ir, strict=True) if v < 0.8}
+    assert hits == {150.0, 180.0, -150.0}
+
+
+def test_compass_convention_resolution_and_invalid_window():
+    raw = {**bare(), "faults": [{"sensor": "hdg_invalid", "start_s": 1.0, "duration_s": 1.0}]}
+    s = sim_of(raw)
+    s.advance_to(0.5)
+    assert s.read.compass_deg == pytest.approx(90.0)  # facing east
+    drive(s, -0.05, 0.05, 0.45, t0=0.5)
+    before = s.read.compass_deg
+    s.advance_to(1.5)
+    assert s.read.compass_invalid and s.read.compass_deg == before  # holds last good value
+    s.advance_to(2.2)
+    assert not s.read.compass_invalid and s.read.compass_deg != before
+    assert round(s.read.compass_deg * 10) == pytest.approx(s.read.compass_deg * 10, abs=1e-6)
+
+
+def test_position_sensor_world_aligned_and_lost_patch():
+    raw = {**bare(robot__start={"x_m": 0.0, "y_m": 0.0, "theta_deg": 90.0}),
+           "floor": [{"kind": "pos_lost", "x_m": 0.0, "y_m": 0.5, "radius_m": 0.1}]}
+    s = sim_of(raw)
+    drive(s, 0.3, 0.3, 1.6)
+    assert s.pos_lost  # over the patch now (y ~ 0.47 m)
+    drive(s, 0.3, 0.3, 1.4, t0=1.6)
+    px, py = s.position_counts()
+    # world-aligned: heading north moves only the y counter; frozen over the 0.2 m patch
+    assert abs(px) < 1e-9
+    assert py == pytest.approx(s.y - 0.2, abs=0.012)
+    assert not s.pos_lost
+
+
+def test_gyro_measures_yaw_rate():
+    s = sim_of(bare())
+    drive(s, -0.1, 0.1, 1.0)
+    assert s.read.gyro_rad_s == pytest.approx(0.2 / s.track_true, rel=1e-3)
+
+
+def test_collision_events_with_time_and_place():
+    s = _with_obstacles([{"type": "wall", "name": "w", "from_m": [1.0, -1], "to_m": [1.0, 1]}])
+    drive(s, 0.3, 0.3, 5.0)
+    assert len(s.collisions) == 1
+    ev = s.collisions[0]
+    assert ev.obstacle == "w" and ev.x_m == pytest.approx(1.0 - s.radius, abs=0.001)
+    assert 2.5 < ev.t_s < 3.0
+
+
+# -- determinism ------------------------------------------------------------------------
+def _scripted(sim: Simulator, chunk_s: float) -> list:
+    t = 0.0
+    for k in range(40):
+        sim.set_wheels(k * 0.137, WheelInput(0.3 - 0.01 * (k % 5), "drive"),
+                       WheelInput(0.3, "drive"))
+        while t < (k + 1) * 0.137:
+            t = min(t + chunk_s, (k + 1) * 0.137)
+            sim.advance_to(t)
+    return sim.truth + [sim.encoder_counts(), sim.position_counts(), sim.read.compass_deg,
+                        sim.read.sonar.tolist(), sim.read.gyro_rad_s]
+
+
+def test_bit_identical_whatever_the_query_pattern():
+    sc = load_scenario("default")
+    a = _scripted(Simulator(sc), 0.003)
+    b = _scripted(Simulator(sc), 0.05)
+    c = _scripted(Simulator(sc), 0.0171)
+    assert a == b == c
+    assert _scripted(Simulator(sc, seed=99), 0.01) != a
+
+
+def test_batch_equals_single():
+    sc = load_scenario("default").replace(**{"errors.delta_max_m_s": 0.01})
+    seeds = [5, 6, 7, 8]
+    b = BatchSim(sc, seeds)
+    sims = [Simulator(sc, seed=s) for s in seeds]
+    for seg in range(60):
+        tl, tr = 0.25 + 0.02 * (seg % 4), 0.3
+        b.set_targets(np.array([[tl, tr]] * len(seeds)), np.full((len(seeds), 2), 0.02))
+        for s in sims:
+            s.set_wheels(seg * 0.02, WheelInput(tl, "drive"), WheelInput(tr, "drive"))
+        b.step(20)
+        for s in sims:
+            s.advance_steps(b.k)
+    for i, s in enumerate(sims):
+        assert (s.x, s.y, s.th) == pytest.approx((b.x[i], b.y[i], b.th[i]), abs=1e-12)
+        assert s.encoder_counts() == tuple(b.encoder_counts()[i])
+    assert len({round(s.x, 9) for s in sims}) == len(sims)  # the seeds differ
+
+
+# -- scenarios ---------------------------------------------------------------------------
+def test_every_shipped_scenario_loads():
+    names = scenario_names()
+    for n in ("default", "choomuang-map1", "choomuang-map2", "choomuang-map3", "it2-free",
+              "it2-obstacles", "adaptive-line", "adaptive-obstacles", "ir-free", "ir-obstacles",
+              "corridor"):
+        assert n in names
+        sc = load_scenario(n)
+        Simulator(sc).advance_to(0.1)
+    assert len(load_scenario("choomuang-map3")["obstacles"]) == 7
+
+
+@pytest.mark.parametrize("mutate,key,words", [
+    (lambda r: r["robot"].update(wheel_diameter_mm=92.5), "robot.wheel_diameter_mm",
+     "did you mean 'wheel_diameter_m'"),
+    (lambda r: r["robot"].update(track_m="wide"), "robot.track_m", "must be a number"),
+    (lambda r: r["robot"].update(track_m=-0.2), "robot.track_m", "must be positive"),
+    (lambda r: r.update(obstacles=[{"type": "circle", "x_m": 0.1, "y_m": 0, "radius_m": 0.2}]),
+     "robot.start", "inside or touching"),
+    (lambda r: r.update(obstacles=[{"type": "circle", "x_m": 2, "y_m": 0, "radius_m": -1}]),
+     "obstacles[0].radius_m", "must be positive"),
+    (lambda r: r.update(obstacles=[{"type": "blob"}]), "obstacles[0].type", "must be one of"),
+    (lambda r: r.update(colour="red"), "colour", "unknown key"),
+    (lambda r: r["errors"].update(slip_sigma=True), "errors.slip_sigma", "must be a number"),
+    (lambda r: r["sensors"]["sonar"].update(min_range_m=20.0), "sensors.sonar.min_range_m",
+     "below max_range_m"),
+])
+def test_scenario_validation_names_file_key_and_problem(mutate, key, words):
+    raw = bare()
+    mutate(raw)
+    with pytest.raises(ConfigError) as ei:
+        parse_scenario(raw, "my.toml")
+    msg = str(ei.value)
+    assert msg.startswith("my.toml: ") and key in msg and words in msg
+
+
+def test_unknown_scenario_lists_shipped_ones(tmp_path):
+    with pytest.raises(ConfigError, match="shipped scenarios: .*default"):
+        load_scenario("nope")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[scenario\nname=1")
+    with pytest.raises(ConfigError, match="bad.toml: not valid TOML"):
+        load_scenario(bad)
