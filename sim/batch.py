@@ -58,7 +58,8 @@ class BatchSim:
     def step(self, n_steps: int) -> None:
         k0, end = self.k, self.k + n_steps
         j = np.arange(k0 + 1 - self._anchor_k, end + 1 - self._anchor_k, dtype=float)
-        w, travel = lag(self._anchor_w, self._tgt, self._tau, self.dt, j)  # (N, 2, K)
+        w, travel = lag(self._anchor_w, self._tgt, self._tau, self.dt, j,
+                        self.cfg["stiction_m_s"])  # (N, 2, K)
         sig = self.err["slip_sigma"]
         g = travel * self.scale[..., None]
         if sig > 0:

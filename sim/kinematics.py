@@ -23,11 +23,13 @@ import numpy as np
 
 
 def lag(w0: np.ndarray, target: np.ndarray, tau: np.ndarray, dt: float,
-        k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        k: np.ndarray, stiction: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Wheel speed after step k and the distance travelled during step k (k >= 1).
 
     ``w0``, ``target``, ``tau``: shape (...,); ``k``: shape (K,) of step numbers
-    counted from the anchor.  Returns arrays of shape (..., K).
+    counted from the anchor.  Returns arrays of shape (..., K).  A wheel slowing
+    toward a zero target stops dead once it is below ``stiction`` (m/s): friction,
+    without which a coasting wheel would creep on forever.
     """
     a = np.exp(-dt / tau)[..., None]
     ak = a ** k
@@ -36,6 +38,11 @@ def lag(w0: np.ndarray, target: np.ndarray, tau: np.ndarray, dt: float,
     d0 = (w0 - target)[..., None]
     w = tgt + d0 * ak
     travel = tgt * dt + d0 * ak1 * (tau[..., None] * (1.0 - a))
+    if stiction > 0:
+        w_prev = tgt + d0 * ak1
+        stopped = (tgt == 0.0) & (np.abs(w_prev) < stiction)
+        w = np.where(stopped | ((tgt == 0.0) & (np.abs(w) < stiction)), 0.0, w)
+        travel = np.where(stopped, 0.0, travel)
     return w, travel
 
 

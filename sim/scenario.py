@@ -67,6 +67,7 @@ SCHEMA: dict[str, Any] = {
         "coast_tau_s": _num(0.060, "pos"),
         "brake_tau_s": _num(0.005, "pos"),
         "deadband": _num(0.04, "frac"),
+        "stiction_m_s": _num(0.005, "nonneg"),
         "mass_centre_offset_m": _num(0.0, "nonneg"),
         "step_s": _num(0.001, "pos"),
     },

@@ -179,8 +179,10 @@ class Simulator:
 
     def advance_steps(self, k_target: int) -> None:
         while self.k < k_target:
-            if self._pending and self._pending[0][0] == self.k + 1:
-                _, left, right = self._pending.pop(0)
+            if self._pending and self._pending[0][0] <= self.k + 1:
+                # every input due by the next step; the latest given wins
+                while self._pending and self._pending[0][0] <= self.k + 1:
+                    _, left, right = self._pending.pop(0)
                 self._inputs = (left, right)
                 self._reanchor()
             end = k_target
@@ -212,7 +214,7 @@ class Simulator:
         steps = np.arange(k0 + 1, end + 1)
         tgt = np.array([self._inputs[0].target_m_s, self._inputs[1].target_m_s])
         tau = np.array([self._tau(self._inputs[0]), self._tau(self._inputs[1])])
-        w, travel = lag(self._anchor_w, tgt, tau, dt, j)
+        w, travel = lag(self._anchor_w, tgt, tau, dt, j, self.cfg["stiction_m_s"])
         sig = self.err["slip_sigma"]
         slip_l = np.full(len(j), self._anchor_slip[0])
         slip_r = np.full(len(j), self._anchor_slip[1])

@@ -64,6 +64,19 @@ def test_virtual_clock_jumps_and_is_exact():
     assert time.monotonic() - w0 < 0.5
 
 
+def test_virtual_timer_a_few_ulps_ahead_is_reached():
+    """Regression: a deadline one ULP past the clock used to spin forever."""
+    async def main():
+        c = Clock()
+        loop = asyncio.get_running_loop()
+        await c.sleep_until(0.64)
+        t = 0.6400000000000007
+        await asyncio.wait_for(c.sleep_until(t), 1.0)
+        return loop.time() >= t
+
+    assert run(main, virtual=True)
+
+
 def test_virtual_time_is_deterministic():
     async def main():
         a, b = memory_pair()

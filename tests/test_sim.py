@@ -95,6 +95,16 @@ def test_mirrored_pwm_mapping_and_deadband():
     assert s.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-6)
 
 
+def test_two_inputs_in_one_step_the_later_wins():
+    a, b = sim_of(bare()), sim_of(bare())
+    a.set_wheels(0.0101, WheelInput(0.1, "drive"), WheelInput(0.1, "drive"))
+    a.set_wheels(0.0102, WheelInput(0.3, "drive"), WheelInput(0.3, "drive"))
+    b.set_wheels(0.0102, WheelInput(0.3, "drive"), WheelInput(0.3, "drive"))
+    a.advance_to(2.0)
+    b.advance_to(2.0)
+    assert a.pose() == b.pose() and a._pending == []
+
+
 # -- error models: each changes what it should and nothing else ----------------------
 def _run(raw, seconds=4.0, vl=0.3, vr=0.3):
     s = sim_of(raw)

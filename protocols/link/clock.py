@@ -62,6 +62,17 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     def time(self) -> float:
         return self._vt
 
+    def call_at(self, when, callback, *args, context=None):  # type: ignore[override]
+        # asyncio runs a timer up to clock_resolution before its time; under virtual
+        # time that would leave the clock a few ULPs short of the deadline forever.
+        # A timer that fires moves the clock to its own time first.
+        def fire(*a: Any) -> None:
+            if self._vt < when:
+                self._vt = when
+            callback(*a)
+
+        return super().call_at(when, fire, *args, context=context)
+
 
 def new_loop(virtual: bool = False, start: float = 0.0) -> asyncio.AbstractEventLoop:
     """A loop for real time (select-based, precise timers) or virtual time."""
@@ -85,7 +96,10 @@ def run(main: Callable[[], Awaitable[T]], *, virtual: bool = False, start: float
 
 
 def try_realtime_priority(priority: int = 10) -> bool:
-    """Ask for SCHED_FIFO (halves jitter here); False where it is not permitted."""
+    """Ask for SCHED_FIFO (halves jitter here); False where it is not permitted or
+    HIL_NO_RT is set in the environment."""
+    if os.environ.get("HIL_NO_RT"):
+        return False
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
         return True
@@ -111,11 +125,13 @@ class Clock:
     def is_virtual() -> bool:
         return getattr(asyncio.get_running_loop(), "virtual", False)
 
-    async def sleep_until(self, t: float) -> None:
+    async def sleep_until(self, t: float, precise: bool = True) -> None:
+        """Return at or after ``t``, never before.  ``precise`` spins the last ``spin_s``
+        (for transmit pacing); without it the wait may be up to a timer slot late."""
         loop = asyncio.get_running_loop()
         virtual = getattr(loop, "virtual", False)
-        wake = t if virtual else t - self.spin_s
-        if wake > loop.time():
+        wake = t if (virtual or not precise) else t - self.spin_s
+        while wake > loop.time():
             fut = loop.create_future()
             handle = loop.call_at(wake, _wake, fut)
             try:

@@ -1,0 +1,61 @@
+"""What the board cores need of the world, and its implementation on the simulator."""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+from protocols.board2 import M_PER_COUNT
+from sim import Simulator
+
+
+class DriveBackend(Protocol):
+    def set_bridges(self, t: float, dir1: int, dir2: int, brake: int, pwm1: int,
+                    pwm2: int) -> None: ...
+
+    def wheel_counts(self, t: float) -> tuple[int, int]:
+        """Encoder counts (left, right), + when the wheel drives the robot forward."""
+        ...
+
+
+class SensorBackend(Protocol):
+    def compass(self, t: float) -> tuple[int, bool]:
+        """HDG in tenths of a degree clockwise from north, and HDG_INVALID."""
+        ...
+
+    def position_counts(self, t: float) -> tuple[int, int, bool]:
+        """Position sensor edge counts since power-up (x, y), and POS_LOST."""
+        ...
+
+
+class SimBackend:
+    """Both backends on one :class:`Simulator`; sim time = clock time - ``t0``."""
+
+    def __init__(self, sim: Simulator, t0: float) -> None:
+        self.sim = sim
+        self.t0 = t0
+
+    def _at(self, t: float) -> None:
+        self.sim.advance_to(max(0.0, t - self.t0))
+
+    def set_bridges(self, t: float, dir1: int, dir2: int, brake: int, pwm1: int,
+                    pwm2: int) -> None:
+        # ICD section 2: the left motor is mirrored; robot forward is DIR1 = 1, DIR2 = 0.
+        self._at(t)
+        self.sim.set_pwm(max(0.0, t - self.t0), bool(dir1), not bool(dir2), bool(brake), pwm1,
+                         pwm2)
+
+    def wheel_counts(self, t: float) -> tuple[int, int]:
+        self._at(t)
+        left, right = self.sim.encoder_counts()
+        return int(left), int(right)
+
+    def compass(self, t: float) -> tuple[int, bool]:
+        self._at(t)
+        r = self.sim.read
+        return round(r.compass_deg * 10) % 3600, bool(r.compass_invalid)
+
+    def position_counts(self, t: float) -> tuple[int, int, bool]:
+        self._at(t)
+        x, y = self.sim.position_counts()
+        return math.floor(x / M_PER_COUNT), math.floor(y / M_PER_COUNT), self.sim.pos_lost

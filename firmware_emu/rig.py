@@ -1,0 +1,179 @@
+"""The rig: the simulator, both boards and the vision source, on ptys, ports or in memory."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import csv
+import os
+import tempfile
+from dataclasses import dataclass, field
+from typing import IO
+
+import numpy as np
+
+from protocols.link import Clock, MemoryTransport, PtyTransport, SerialTransport, memory_pair
+from protocols.link.transport import Transport
+from protocols.link.wire import WirePort
+from sim import Scenario, Simulator
+
+from .backend import SimBackend
+from .board1 import Board1Core
+from .board2 import Board2Core
+from .faults import FaultInjector, FaultLog, PortFaults
+from .runner import BoardRunner
+from .vision import VisionServer
+
+
+@dataclass
+class RigConfig:
+    scenario: Scenario
+    seed: int | None = None
+    baud: int = 9600
+    fw_latency_s: tuple[float, float] = (0.0005, 0.0003)
+    faults: dict[str, PortFaults] = field(default_factory=dict)
+    fault_seed: int = 0
+    transport: str = "pty"  # pty | memory
+    board1_port: str | None = None
+    board2_port: str | None = None
+    truth_path: str | None = None
+    fault_log: IO[str] | None = None
+    vision: bool = True
+    watchdog: bool = True
+
+
+class Rig:
+    def __init__(self, cfg: RigConfig) -> None:
+        self.cfg = cfg
+        self.clock = Clock()
+        self.sim: Simulator | None = None
+        self.t0 = 0.0
+        self.fault_log = FaultLog(cfg.fault_log)
+        self.runners: dict[str, BoardRunner] = {}
+        self.board1: Board1Core | None = None
+        self.board2: Board2Core | None = None
+        self.user_ends: dict[str, MemoryTransport] = {}
+        self.paths: dict[str, str] = {}
+        self.vision: VisionServer | None = None
+        self._tasks: list[asyncio.Task] = []
+        self._truth_file: IO[str] | None = None
+        self._truth_writer = None
+        self._truth_done = 0
+        self._collisions_done = 0
+        self._tmpdir: str | None = None
+        self._transports: list[Transport] = []
+        self._wires: list[WirePort] = []
+
+    async def start(self) -> None:
+        cfg = self.cfg
+        self.t0 = self.clock.now()
+        self.sim = Simulator(cfg.scenario, seed=cfg.seed)
+        backend = SimBackend(self.sim, self.t0)
+        self.board1 = Board1Core(backend, cfg.fw_latency_s[0], watchdog_enabled=cfg.watchdog)
+        self.board2 = Board2Core(backend, cfg.fw_latency_s[1])
+        rng = np.random.default_rng(cfg.fault_seed)
+        for name, core, override in (("com1", self.board1, cfg.board1_port),
+                                     ("com2", self.board2, cfg.board2_port)):
+            if override:
+                tr: Transport = SerialTransport(override, cfg.baud)
+                self.paths[name] = override
+            elif cfg.transport == "memory":
+                emu_end, user_end = memory_pair(f"{name}-board", f"{name}-master")
+                tr = emu_end
+                self.user_ends[name] = user_end
+                self.paths[name] = f"memory:{name}"
+            else:
+                pty = PtyTransport()
+                tr = pty
+                self.paths[name] = pty.path
+            self._transports.append(tr)
+            wire = WirePort(tr, cfg.baud, clock=self.clock)
+            self._wires.append(wire)
+            pf = cfg.faults.get(name)
+            inj = None
+            if pf is not None and pf.any:
+                inj = FaultInjector(name, pf, np.random.default_rng(rng.integers(1 << 32)),
+                                    self.fault_log, self.t0)
+            runner = BoardRunner(name, core, wire, inj, self.clock)
+            self.runners[name] = runner
+            self._tasks.append(asyncio.ensure_future(runner.run()))
+        pf2 = cfg.faults.get("com2")
+        if pf2 is not None:
+            for what in ("hdg_invalid", "pos_lost"):
+                for start, dur in getattr(pf2, what):
+                    self._tasks.append(asyncio.ensure_future(self._window(what, start, dur)))
+        if cfg.vision and cfg.transport == "pty":
+            self._tmpdir = tempfile.mkdtemp(prefix="hil-rig-")
+            self.vision = VisionServer(self.sim, self.t0, os.path.join(self._tmpdir, "vision"))
+            await self.vision.start()
+            self.paths["vision"] = self.vision.path
+        if cfg.truth_path:
+            self._truth_file = open(cfg.truth_path, "w", newline="")  # noqa: SIM115
+            self._truth_writer = csv.writer(self._truth_file)
+            self._truth_writer.writerow(["t_monotonic", "x_m", "y_m", "theta_rad", "event"])
+        self._tasks.append(asyncio.ensure_future(self._ticker()))
+
+    async def _window(self, what: str, start: float, dur: float) -> None:
+        assert self.sim is not None
+        await self.clock.sleep_until(self.t0 + start, precise=False)
+        self.sim.advance_to(self.clock.now() - self.t0)
+        self.sim.force(what, True)
+        self.fault_log.add(self.clock.now(), "com2", what, state="on", duration_s=dur)
+        await self.clock.sleep_until(self.t0 + start + dur, precise=False)
+        self.sim.advance_to(self.clock.now() - self.t0)
+        self.sim.force(what, False)
+        self.fault_log.add(self.clock.now(), "com2", what, state="off")
+
+    async def _ticker(self) -> None:
+        """Keep the world moving (truth, collisions, vision) when nobody asks."""
+        assert self.sim is not None
+        period = 0.010
+        k = 1
+        while True:
+            await self.clock.sleep_until(self.t0 + k * period, precise=False)
+            k = max(k + 1, int((self.clock.now() - self.t0) / period) + 1)
+            self.sim.advance_to(self.clock.now() - self.t0)
+            self.flush_truth()
+            if self.vision is not None:
+                self.vision.poll()
+
+    def flush_truth(self) -> None:
+        if self._truth_writer is None or self.sim is None:
+            return
+        rows = self.sim.truth[self._truth_done:]
+        self._truth_done += len(rows)
+        for t, x, y, th in rows:
+            self._truth_writer.writerow([f"{self.t0 + t:.6f}", f"{x:.6f}", f"{y:.6f}",
+                                         f"{th:.6f}", ""])
+        for ev in self.sim.collisions[self._collisions_done:]:
+            self._truth_writer.writerow([f"{self.t0 + ev.t_s:.6f}", f"{ev.x_m:.6f}",
+                                         f"{ev.y_m:.6f}", "", f"collision:{ev.obstacle}"])
+        self._collisions_done = len(self.sim.collisions)
+        assert self._truth_file is not None
+        self._truth_file.flush()
+
+    def link_error(self) -> str | None:
+        for r in self.runners.values():
+            if r.error is not None:
+                return str(r.error)
+        return None
+
+    async def stop(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        if self.sim is not None:
+            self.sim.advance_to(self.clock.now() - self.t0)
+        self.flush_truth()
+        if self._truth_file is not None:
+            self._truth_file.close()
+            self._truth_file = None
+        if self.vision is not None:
+            await self.vision.close()
+        for w in self._wires:
+            w.close()
+        if self._tmpdir:
+            with contextlib.suppress(OSError):
+                os.rmdir(self._tmpdir)

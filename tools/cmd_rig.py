@@ -1,0 +1,139 @@
+"""``hil rig``: the simulator and both emulated boards on fresh ptys (or given ports)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import os
+import signal
+import sys
+from pathlib import Path
+
+from firmware_emu.faults import parse_fault_specs
+from firmware_emu.rig import Rig, RigConfig
+from protocols.errors import ConfigError
+from protocols.link import run
+from protocols.link.clock import try_realtime_priority
+from sim import load_scenario
+
+from .cli import nonneg_float, positive_int
+
+
+def fw_latency(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected MS or MS1,MS2, got {text!r}") from None
+    if len(vals) == 1:
+        vals = vals * 2
+    if len(vals) != 2 or not all(0 <= v < 1000 for v in vals):
+        raise argparse.ArgumentTypeError(f"expected MS or MS1,MS2 (0 to 1000 ms), got {text!r}")
+    return vals[0] / 1000, vals[1] / 1000
+
+
+def add_rig_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="default", help="shipped scenario name or TOML file")
+    p.add_argument("--seed", type=int, default=None, help="simulator seed (default: scenario's)")
+    p.add_argument("--baud", type=positive_int, default=9600, help="baud rate (default 9600)")
+    p.add_argument("--fw-latency-ms", type=fw_latency, default="0.5,0.3", metavar="MS[,MS2]",
+                   help="firmware turnaround, board I[,board II] (default 0.5,0.3)")
+    p.add_argument("--fault", action="append", default=[], metavar="comN:KEY=VALUE",
+                   help="inject a fault (repeatable): drop=P flip=P garbage=P split=P[@MS] "
+                        "delay=P[@MS] freeze=S+D hdg_invalid=S+D pos_lost=S+D")
+    p.add_argument("--fault-seed", type=int, default=0, help="seed of the fault injector")
+    p.add_argument("--fault-log", metavar="FILE", help="write every injected fault as JSON lines")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("rig", help="run the emulated boards and the world simulator")
+    add_rig_arguments(p)
+    p.add_argument("--links", metavar="DIR", help="create DIR/com1, DIR/com2, DIR/vision links")
+    p.add_argument("--truth", metavar="FILE", help="ground truth CSV (time.monotonic() s)")
+    p.add_argument("--board1-port", metavar="PORT", help="serve board I on this tty or URL")
+    p.add_argument("--board2-port", metavar="PORT", help="serve board II on this tty or URL")
+    p.add_argument("--no-vision", action="store_true", help="do not serve the vision source")
+    p.add_argument("--no-watchdog", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--duration", type=nonneg_float, default=0.0,
+                   help="stop after this many seconds (default: until SIGINT/SIGTERM)")
+    p.set_defaults(func=main)
+
+
+def rig_config(args: argparse.Namespace, **extra) -> RigConfig:
+    """Validate everything before anything starts (ConfigError -> exit 2)."""
+    scenario = load_scenario(args.scenario)
+    faults = parse_fault_specs(args.fault)
+    log = None
+    if getattr(args, "fault_log", None):
+        try:
+            log = open(args.fault_log, "w")  # noqa: SIM115
+        except OSError as e:
+            raise ConfigError(f"--fault-log {args.fault_log}: {e.strerror}") from None
+    return RigConfig(scenario=scenario, seed=args.seed, baud=args.baud,
+                     fw_latency_s=args.fw_latency_ms, faults=faults, fault_seed=args.fault_seed,
+                     fault_log=log, **extra)
+
+
+def _check_writable_dir(d: str, what: str) -> None:
+    path = Path(d)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"{what} {d}: {e.strerror}") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ConfigError(f"{what} {d}: not writable")
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.links:
+        _check_writable_dir(args.links, "--links")
+    if args.truth:
+        try:
+            Path(args.truth).open("a").close()
+        except OSError as e:
+            raise ConfigError(f"--truth {args.truth}: {e.strerror}") from None
+    cfg = rig_config(args, truth_path=args.truth, board1_port=args.board1_port,
+                     board2_port=args.board2_port, vision=not args.no_vision,
+                     watchdog=not args.no_watchdog)
+    try_realtime_priority()
+    return run(lambda: serve(cfg, args.links, args.duration))
+
+
+async def serve(cfg: RigConfig, links: str | None, duration: float) -> int:
+    rig = Rig(cfg)
+    await rig.start()
+    made: list[Path] = []
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    try:
+        if links:
+            for name in ("com1", "com2", "vision"):
+                if name in rig.paths and not rig.paths[name].startswith(("memory:", "socket:")):
+                    link = Path(links) / name
+                    with contextlib.suppress(FileNotFoundError):
+                        link.unlink()
+                    link.symlink_to(rig.paths[name])
+                    made.append(link)
+        ready = {"com1": rig.paths["com1"], "com2": rig.paths["com2"],
+                 "vision": rig.paths.get("vision"), "pid": os.getpid()}
+        sys.stdout.write(json.dumps(ready) + "\n")
+        sys.stdout.flush()
+        print(f"hil rig: scenario {cfg.scenario.name}, {cfg.baud} baud; COM1 {rig.paths['com1']}, "
+              f"COM2 {rig.paths['com2']}; Ctrl-C to stop", file=sys.stderr)
+        if duration > 0:
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(stop.wait(), duration)
+        else:
+            await stop.wait()
+    finally:
+        await rig.stop()
+        for link in made:
+            with contextlib.suppress(OSError):
+                link.unlink()
+        if cfg.fault_log is not None:
+            cfg.fault_log.close()
+    return 0
