@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from protocols.errors import ConfigError, HilError, LinkError
 
-SUBCOMMANDS = ["tools.cmd_bench", "tools.cmd_rig"]
+SUBCOMMANDS = ["tools.cmd_bench", "tools.cmd_rig", "tools.cmd_master", "tools.cmd_run"]
 
 
 class UsageError(Exception):

@@ -1,0 +1,222 @@
+"""Drivers for board I (COM1) and board II (COM2) on any transport.
+
+Each exchange writes a request and waits for its reply up to the deadline
+(20 ms after the request, ICD section 4), hunting for the reply header; stray
+bytes and bad checksums are counted, never fatal.  Board I replies are
+matched by SEQ: a late reply to an earlier command is discarded as stale.
+Counters (encoders, position) are unwrapped as the difference modulo 65536
+read as int16.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from dataclasses import dataclass, field
+
+from protocols import board1, board2
+from protocols.events import ChecksumFailed, FrameReceived, StrayBytesDiscarded
+from protocols.framing import Deframer
+from protocols.link import Clock
+from protocols.link.transport import Transport
+
+REPLY_DEADLINE_S = 0.020
+LINK_DOWN_AFTER = 5
+
+
+@dataclass
+class PortStats:
+    name: str
+    frames: int = 0
+    checksum_errors: int = 0
+    timeouts: int = 0
+    stray_bytes: int = 0
+    stale: int = 0
+    naks: int = 0
+    consecutive_timeouts: int = 0
+    link_down: bool = False
+    down_events: int = 0
+    exchange_ms: list[float] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        from tools.report import quantile
+        return {"frames": self.frames, "checksum_errors": self.checksum_errors,
+                "timeouts": self.timeouts, "stray_bytes": self.stray_bytes, "stale": self.stale,
+                "naks": self.naks, "down_events": self.down_events,
+                "exchange_ms_p50": round(quantile(self.exchange_ms, 0.5), 3),
+                "exchange_ms_p99": round(quantile(self.exchange_ms, 0.99), 3),
+                "exchange_ms_max": round(max(self.exchange_ms, default=float("nan")), 3)}
+
+
+class _Driver:
+    def __init__(self, name: str, transport: Transport, deframer: Deframer,
+                 deadline_s: float = REPLY_DEADLINE_S) -> None:
+        self.name = name
+        self.tr = transport
+        self.deframer = deframer
+        self.deadline_s = deadline_s
+        self.stats = PortStats(name)
+        self.clock = Clock()
+        self.recent = bytearray()  # the last bytes received, for diagnosis
+
+    def _count(self, events: list) -> list[FrameReceived]:
+        frames = []
+        for e in events:
+            if isinstance(e, FrameReceived):
+                frames.append(e)
+            elif isinstance(e, ChecksumFailed):
+                self.stats.checksum_errors += 1
+            elif isinstance(e, StrayBytesDiscarded):
+                self.stats.stray_bytes += len(e.raw)
+        return frames
+
+    def _flush_input(self) -> None:
+        """Anything that arrived between exchanges is late or stray."""
+        for data, t in self.tr.read_nowait():
+            for fr in self._count(self.deframer.feed(data, t)):
+                self.stats.stale += 1
+                del fr
+
+    async def _exchange(self, request: bytes, accept) -> tuple[object | None, float]:
+        """Write ``request``; the first accepted frame and the exchange time (ms), or None."""
+        self._flush_input()
+        loop = asyncio.get_running_loop()
+        t_req = loop.time()
+        self.tr.write(request)
+        end = t_req + self.deadline_s
+        while True:
+            left = end - loop.time()
+            if left <= 0:
+                break
+            try:
+                data, t = await asyncio.wait_for(self.tr.read(), left)
+            except TimeoutError:
+                break
+            self.recent = (self.recent + data)[-64:]
+            for fr in self._count(self.deframer.feed(data, t)):
+                if accept(fr.frame):
+                    return self._ok(fr.frame, (t - t_req) * 1000.0)
+                self.stats.stale += 1
+        for fr in self._count(self.deframer.reset()):
+            if accept(fr.frame):
+                return self._ok(fr.frame, (loop.time() - t_req) * 1000.0)
+            self.stats.stale += 1
+        self.stats.timeouts += 1
+        self.stats.consecutive_timeouts += 1
+        if self.stats.consecutive_timeouts >= LINK_DOWN_AFTER and not self.stats.link_down:
+            self.stats.link_down = True
+            self.stats.down_events += 1
+        return None, float("nan")
+
+    def _ok(self, frame: object, ms: float) -> tuple[object, float]:
+        self.stats.frames += 1
+        self.stats.exchange_ms.append(ms)
+        self.stats.consecutive_timeouts = 0
+        self.stats.link_down = False
+        return frame, ms
+
+
+class Board1Driver(_Driver):
+    def __init__(self, transport: Transport, deadline_s: float = REPLY_DEADLINE_S) -> None:
+        super().__init__("COM1", transport, board1.reply_deframer(), deadline_s)
+        self._last: tuple[int, int] | None = None
+        self.left_counts = 0  # cumulative, robot-forward positive
+        self.right_counts = 0
+
+    async def exchange(self, cmd: board1.Command) -> tuple[board1.Reply | None, float]:
+        rep, ms = await self._exchange(cmd.encode(), lambda r: r.seq == cmd.seq)
+        if rep is not None:
+            assert isinstance(rep, board1.Reply)
+            self._counts(rep)
+        return rep, ms  # type: ignore[return-value]
+
+    def _counts(self, rep: board1.Reply) -> None:
+        if self._last is not None:
+            # ENC1 counts down when the left wheel drives the robot forward (mirrored motor)
+            self.left_counts -= board1.unwrap16(self._last[0], rep.enc1)
+            self.right_counts += board1.unwrap16(self._last[1], rep.enc2)
+        self._last = (rep.enc1, rep.enc2)
+
+    def rebase(self) -> None:
+        """Forget the last counters (after ZERO)."""
+        self._last = None
+
+
+class Board2Driver(_Driver):
+    def __init__(self, transport: Transport, deadline_s: float = REPLY_DEADLINE_S) -> None:
+        super().__init__("COM2", transport, board2.reply_deframer(), deadline_s)
+        self._last: tuple[int, int] | None = None
+        self.x_counts = 0
+        self.y_counts = 0
+
+    async def request(self, req: int) -> tuple[board2.Reply | None, float]:
+        kind = {board2.REQ_ALL: "all", board2.REQ_HEADING: "heading",
+                board2.REQ_POSITION: "position", board2.REQ_ZERO: "zeroed",
+                board2.REQ_VERSION: "version"}[req]
+
+        def accept(r: board2.Reply) -> bool:
+            if r.kind == "nak":
+                self.stats.naks += 1
+            return r.kind == kind
+
+        rep, ms = await self._exchange(bytes([req]), accept)
+        if rep is not None and rep.kind in ("all", "position"):  # type: ignore[union-attr]
+            self._positions(rep)  # type: ignore[arg-type]
+        if rep is not None and rep.kind == "zeroed":  # type: ignore[union-attr]
+            self._last, self.x_counts, self.y_counts = (0, 0), 0, 0
+        return rep, ms  # type: ignore[return-value]
+
+    def _positions(self, rep: board2.Reply) -> None:
+        assert rep.x is not None and rep.y is not None
+        x, y = rep.x & 0xFFFF, rep.y & 0xFFFF
+        if self._last is None:
+            self.x_counts, self.y_counts = rep.x, rep.y
+        else:
+            self.x_counts += board1.unwrap16(self._last[0], x)
+            self.y_counts += board1.unwrap16(self._last[1], y)
+        self._last = (x, y)
+
+
+async def probe(com1: Board1Driver, com2: Board2Driver, tries: int = 3) -> list[str]:
+    """Check each port answers like its board: a stop frame on COM1, 'V' on COM2.
+    Returns problems, one line each (empty when both answer correctly)."""
+    problems = []
+    for _ in range(tries):
+        rep, _ = await com1.exchange(board1.Command.stop(seq=0))
+        if rep is not None:
+            break
+    else:
+        s = com1.stats
+        if _looks_like_board2(com1):
+            problems.append("COM1 answers like board II (NAK frames to the stop frame): "
+                            "are COM1 and COM2 swapped?")
+        elif s.stray_bytes or s.checksum_errors:
+            problems.append(f"COM1 sends bytes that are not board I replies ({s.stray_bytes} "
+                            f"stray, {s.checksum_errors} bad checksums): wrong baud rate?")
+        else:
+            problems.append(f"no reply on COM1 ({com1.tr.name}) within "
+                            f"{com1.deadline_s * 1000:.0f} ms to {tries} stop frames: nothing "
+                            f"connected, board off, or wrong baud rate")
+    for _ in range(tries):
+        rep, _ = await com2.request(board2.REQ_VERSION)
+        if rep is not None:
+            if (rep.major, rep.minor) != board2.VERSION:
+                problems.append(f"COM2 board II firmware {rep.major}.{rep.minor}, this master "
+                                f"speaks contract {board2.VERSION[0]}.{board2.VERSION[1]}")
+            break
+    else:
+        s = com2.stats
+        if s.stray_bytes or s.checksum_errors:
+            problems.append(f"COM2 sends bytes that are not board II replies ({s.stray_bytes} "
+                            f"stray, {s.checksum_errors} bad checksums): wrong baud rate, or "
+                            f"COM1 and COM2 swapped?")
+        else:
+            problems.append(f"no reply to 'V' on COM2 ({com2.tr.name}) within "
+                            f"{com2.deadline_s * 1000:.0f} ms: nothing connected, board off, "
+                            f"wrong baud rate, or board I there (COM1 and COM2 swapped?)")
+    return problems
+
+
+def _looks_like_board2(drv: _Driver) -> bool:
+    """Board II NAKs every byte it gets: valid CF xx CHK frames on COM1 mean a swapped port."""
+    ev = board2.reply_deframer().feed(bytes(drv.recent), 0.0)
+    return sum(1 for e in ev if isinstance(e, FrameReceived) and e.frame.kind == "nak") >= 2

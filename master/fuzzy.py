@@ -1,0 +1,140 @@
+"""A small vectorised fuzzy inference engine and the Choomuang controller (section 4.3).
+
+Membership functions are triangles and shoulders given by breakpoints; rules
+combine their antecedents with min; the Choomuang paper's defuzzifier is the
+weighted average of eq. (23), v = sum_i c_i w_i / sum_i w_i, with c_i the
+centre of rule i's output set and w_i its firing strength.  Inputs may be
+arrays: every operation is numpy, so a grid of inputs is one call.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocols.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class MF:
+    """Piecewise-linear membership: ``tri`` (a, b, c), ``left`` (b, c): 1 up to b then 0 at c,
+    ``right`` (a, b): 0 up to a then 1 from b."""
+
+    kind: str
+    pts: tuple[float, ...]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if self.kind == "tri":
+            a, b, c = self.pts
+            up = np.where(b > a, (x - a) / (b - a if b > a else 1.0), (x >= a).astype(float))
+            down = np.where(c > b, (c - x) / (c - b if c > b else 1.0), (x <= c).astype(float))
+            return np.clip(np.minimum(up, down), 0.0, 1.0)
+        if self.kind == "left":
+            b, c = self.pts
+            return np.clip((c - x) / (c - b), 0.0, 1.0)
+        if self.kind == "right":
+            a, b = self.pts
+            return np.clip((x - a) / (b - a), 0.0, 1.0)
+        raise ValueError(self.kind)
+
+
+def tri(a: float, b: float, c: float) -> MF:
+    return MF("tri", (a, b, c))
+
+
+def left(b: float, c: float) -> MF:
+    return MF("left", (b, c))
+
+
+def right(a: float, b: float) -> MF:
+    return MF("right", (a, b))
+
+
+class RuleTable:
+    """A two-input rule table: rows are sets of input 1, columns sets of input 2, each cell
+    names an output set.  Undefined sets are refused at load with the rule named."""
+
+    def __init__(self, name: str, rows: Mapping[str, MF], cols: Mapping[str, MF],
+                 outputs: Mapping[str, float], table: Mapping[str, Sequence[str]],
+                 col_order: Sequence[str]) -> None:
+        self.name = name
+        self.rows, self.cols, self.outputs = dict(rows), dict(cols), dict(outputs)
+        self.col_order = list(col_order)
+        for c in self.col_order:
+            if c not in self.cols:
+                raise ConfigError(f"rule base {name}: column set {c!r} is not defined")
+        self.rules: list[tuple[str, str, str]] = []
+        for r, cells in table.items():
+            if r not in self.rows:
+                raise ConfigError(f"rule base {name}: row set {r!r} is not defined")
+            if len(cells) != len(self.col_order):
+                raise ConfigError(f"rule base {name}: row {r} has {len(cells)} cells, "
+                                  f"expected {len(self.col_order)}")
+            for c, out in zip(self.col_order, cells, strict=True):
+                if out not in self.outputs:
+                    raise ConfigError(f"rule base {name}: rule IF {r} AND {c} THEN {out}: "
+                                      f"output set {out!r} is not defined")
+                self.rules.append((r, c, out))
+        self._centres = np.array([self.outputs[o] for _, _, o in self.rules])
+
+    def evaluate(self, x_row: np.ndarray, x_col: np.ndarray) -> np.ndarray:
+        """Weighted-average defuzzification (Choomuang eq. 23) over all rules."""
+        mr = {k: f(x_row) for k, f in self.rows.items()}
+        mc = {k: f(x_col) for k, f in self.cols.items()}
+        w = np.stack([np.minimum(mr[r], mc[c]) for r, c, _ in self.rules])
+        den = w.sum(axis=0)
+        num = np.tensordot(self._centres, w, axes=1)
+        return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+
+
+# -- Choomuang & Afzulpurkar, section 4.3 ---------------------------------------------
+THETA_SETS = ["NL", "NM", "NS", "ZE", "PS", "PM", "PL"]
+# Fig. 9 ticks -90 -60 -40 -20 0 20 40 60 90 deg: triangles peaking every 20 deg from
+# -60 to 60, NL and PL shoulders out to the universe ends at +-90 (our reading).
+THETA_MF = {
+    "NL": left(-60, -40), "NM": tri(-60, -40, -20), "NS": tri(-40, -20, 0),
+    "ZE": tri(-20, 0, 20), "PS": tri(0, 20, 40), "PM": tri(20, 40, 60), "PL": right(40, 60),
+}
+# Fig. 11 ticks 0..5 m: Z, N, M triangles peaking at 0, 1, 2 m; F a shoulder from 3 m.
+DIST_MF = {"Z": left(0.0, 1.0), "N": tri(0.0, 1.0, 2.0), "M": tri(1.0, 2.0, 3.0),
+           "F": right(2.0, 3.0)}
+# Fig. 10 ticks -100..100 %: output set centres (only centres matter to eq. 23).
+SPEED_CENTRES = {"FSBW": -100.0, "BW": -60.0, "SLBW": -30.0, "S": 0.0, "SLFW": 30.0,
+                 "FW": 60.0, "FSFW": 100.0}
+TABLE3_RIGHT = {
+    "Z": ["S", "S", "S", "S", "S", "S", "S"],
+    "N": ["FSFW", "FW", "SLFW", "SLFW", "S", "S", "S"],
+    "M": ["FSFW", "FW", "FW", "FW", "SLFW", "SLFW", "FW"],
+    "F": ["FSFW", "FW", "FW", "FSFW", "SLFW", "SLFW", "FW"],
+}
+TABLE4_LEFT = {
+    "Z": ["S", "S", "S", "S", "S", "S", "S"],
+    "N": ["S", "S", "S", "SLBW", "SLBW", "BW", "FSBW"],
+    "M": ["BW", "SLBW", "SLBW", "BW", "BW", "BW", "FSBW"],
+    "F": ["BW", "SLBW", "SLBW", "FSBW", "BW", "BW", "FSBW"],
+}
+
+
+class ChoomuangFLC:
+    """theta_error (deg) and d_error (m) to motor velocities in % (right, left motor-sense).
+
+    The left table is in "backward" terms (the motor is mirrored): a negative
+    left value drives the robot forward.  theta_error > 0 turns the robot clockwise.
+    """
+
+    name = "choomuang"
+
+    def __init__(self) -> None:
+        self.right = RuleTable("table 3 (right motor)", DIST_MF, THETA_MF, SPEED_CENTRES,
+                               TABLE3_RIGHT, THETA_SETS)
+        self.left = RuleTable("table 4 (left motor)", DIST_MF, THETA_MF, SPEED_CENTRES,
+                              TABLE4_LEFT, THETA_SETS)
+
+    def __call__(self, theta_error_deg: np.ndarray | float, d_error_m: np.ndarray | float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        th = np.clip(theta_error_deg, -90.0, 90.0)
+        d = np.clip(d_error_m, 0.0, 5.0)
+        return self.right.evaluate(d, th), self.left.evaluate(d, th)

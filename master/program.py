@@ -1,0 +1,291 @@
+"""The master's 20 ms cycle (ICD section 4, Choomuang sections 3-4).
+
+Every period, on an absolute schedule::
+
+    both ports at once:  COM1 <- command (from the last control step) -> encoders
+                         COM2 <- 'A'                                   -> HDG, X, Y, STAT
+    odometry and EKF predict with the wheel increments (a lost reply loses no
+    distance: the free-running counters carry it to the next one)
+    EKF correct with the valid measurements (HDG_INVALID, POS_LOST, timeouts skipped)
+    avoidance (eqs. 24-26) and the controller -> the next command
+
+A port with 5 consecutive timeouts is down: reported, tried every cycle, and
+while either port is down the commands are stop frames.  A port down for
+``give_up_s`` or gone (the device closed) ends the run with an error.  On
+every exit, Ctrl-C and SIGTERM included, a stop frame goes out on COM1 before
+it is closed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import IO, Any
+
+import numpy as np
+
+from protocols import board1, board2
+from protocols.board2 import M_PER_COUNT, hdg_to_heading
+from protocols.errors import HilError, LinkError
+from protocols.link import Clock
+from protocols.link.transport import Transport
+
+from .avoidance import Avoidance, nearest
+from .drivers import Board1Driver, Board2Driver, probe
+from .estimation import Odometry, PaperEKF, wrap
+from .fuzzy import ChoomuangFLC
+
+PERIOD_S = 0.020
+
+
+class MasterError(HilError):
+    """The run could not go on (a link lost, the wrong board answering)."""
+
+
+@dataclass
+class MasterConfig:
+    goal: tuple[float, float]
+    start: tuple[float, float] = (0.0, 0.0)
+    tolerance_m: float = 0.10
+    time_limit_s: float = 120.0
+    track_m: float = 0.208
+    wheel_diameter_m: float = 0.0925
+    counts_per_rev: int = 200
+    avoidance: str = "tangent"
+    min_duty: float = 0.06
+    give_up_s: float = 3.0
+    sequential: bool = False  # service the ports one after the other (bench only)
+    telemetry: IO[str] | None = None
+    log: Callable[[str], None] = field(default=lambda _m: None)
+
+
+@dataclass
+class MasterResult:
+    goal_reached: bool
+    reason: str
+    cycles: int
+    time_s: float
+    missed_periods: int
+    odometry: tuple[float, float, float]
+    ekf: tuple[float, float, float]
+    t_end: float
+    com1: dict[str, Any]
+    com2: dict[str, Any]
+    compute_ms: list[float]
+    cycle_ms: list[float]
+    stop_sent: bool = False
+
+
+TELEMETRY_COLUMNS = [
+    "t_monotonic", "cycle", "odo_x_m", "odo_y_m", "odo_theta_rad", "ekf_x_m", "ekf_y_m",
+    "ekf_theta_rad", "meas_x_m", "meas_y_m", "meas_theta_rad", "goal_dist_m",
+    "theta_error_deg", "v_right_pct", "v_left_pct", "seq", "dir1", "dir2", "brake", "pwm1",
+    "pwm2", "com1_ms", "com2_ms", "com1_ok", "com2_ok", "wdt", "cerr", "hdg_invalid",
+    "pos_lost", "link_down", "avoiding", "obstacle_d_m", "obstacle_bearing_deg", "compute_ms"]
+
+
+def duty_for(v_pct: float, min_duty: float) -> int:
+    """|v| in % of top speed to a PWM duty 0-255, with deadband compensation: any speed
+    above 0.5 % gets at least ``min_duty`` (the motors do not turn below ~4 % duty)."""
+    v = min(100.0, abs(v_pct)) / 100.0
+    if v < 0.005:
+        return 0
+    return int(round((min_duty + (1.0 - min_duty) * v) * 255))
+
+
+def command_from_velocities(seq: int, v_right_pct: float, v_left_pct: float,
+                            min_duty: float = 0.06) -> board1.Command:
+    """Controller output to a board I command.  The left value is in motor terms (mirrored):
+    negative drives the robot forward, which is DIR1 = 1.  Right: DIR2 = 0 is forward."""
+    return board1.Command(seq=seq, dir1=int(v_left_pct < 0), dir2=int(v_right_pct < 0),
+                          pwm1=duty_for(v_left_pct, min_duty),
+                          pwm2=duty_for(v_right_pct, min_duty))
+
+
+class Master:
+    def __init__(self, cfg: MasterConfig, com1: Transport, com2: Transport, vision) -> None:  # noqa: ANN001
+        self.cfg = cfg
+        self.b1 = Board1Driver(com1)
+        self.b2 = Board2Driver(com2)
+        self.vision = vision
+        self.clock = Clock()
+        self.flc = ChoomuangFLC()
+        self.avoid = Avoidance(cfg.avoidance)
+        self.count_m = math.pi * cfg.wheel_diameter_m / cfg.counts_per_rev
+        self.odo: Odometry | None = None
+        self.ekf: PaperEKF | None = None
+        self._writer = csv.writer(cfg.telemetry) if cfg.telemetry is not None else None
+        self.stop_requested = asyncio.Event()
+        self.stop_sent = False
+        self._seq = 0
+
+    def log(self, msg: str) -> None:
+        self.cfg.log(msg)
+
+    def _next_seq(self) -> int:
+        self._seq = (self._seq + 1) & 0x0F
+        return self._seq
+
+    async def send_stop(self) -> None:
+        """A stop frame on COM1, waiting at most one reply deadline for its answer."""
+        try:
+            await self.b1.exchange(board1.Command.stop(self._next_seq()))
+            self.stop_sent = True
+        except (LinkError, OSError):
+            pass
+
+    async def startup(self) -> float:
+        problems = await probe(self.b1, self.b2)
+        if problems:
+            raise MasterError("; ".join(problems))
+        rep, _ = await self.b2.request(board2.REQ_ZERO)
+        if rep is None:
+            raise MasterError("no reply to 'Z' on COM2 at start")
+        rep2, _ = await self.b2.request(board2.REQ_ALL)
+        if rep2 is None or rep2.hdg is None:
+            raise MasterError("no reply to 'A' on COM2 at start")
+        if rep2.hdg_invalid:
+            self.log("compass HDG_INVALID at start: initial heading uncertain")
+        theta0 = hdg_to_heading(rep2.hdg)
+        x0, y0 = self.cfg.start
+        self.odo = Odometry(x0, y0, theta0, self.cfg.track_m)
+        self.ekf = PaperEKF(x0, y0, theta0, self.cfg.track_m, count_m=self.count_m)
+        self.b1.rebase()
+        return theta0
+
+    async def run(self) -> MasterResult:
+        if self._writer is not None:
+            self._writer.writerow(TELEMETRY_COLUMNS)
+        t_start = self.clock.now()
+        try:
+            await self.startup()
+            result = await self._loop()
+        except (asyncio.CancelledError, KeyboardInterrupt):
+            await self.send_stop()
+            raise
+        except BaseException:
+            await self.send_stop()
+            raise
+        await self.send_stop()
+        result.stop_sent = self.stop_sent
+        result.time_s = result.t_end - t_start
+        return result
+
+    async def _loop(self) -> MasterResult:
+        cfg = self.cfg
+        assert self.odo is not None and self.ekf is not None
+        loop = asyncio.get_running_loop()
+        cmd = board1.Command.stop(self._next_seq())
+        t0 = self.clock.now()
+        k = 0
+        missed = 0
+        compute_ms: list[float] = []
+        cycle_ms: list[float] = []
+        down_since: dict[str, float] = {}
+        reached = False
+        reason = "time limit"
+        prev_l, prev_r = self.b1.left_counts, self.b1.right_counts
+        while True:
+            t_k = t0 + k * PERIOD_S
+            now = self.clock.now()
+            if now > t_k + PERIOD_S:  # a whole period lost (host stall): skip ahead
+                skip = int((now - t_k) / PERIOD_S)
+                missed += skip
+                k += skip
+                t_k = t0 + k * PERIOD_S
+            await self.clock.sleep_until(t_k)
+            if self.stop_requested.is_set():
+                reason = "stopped"
+                break
+            if t_k - t0 > cfg.time_limit_s:
+                break
+            c0 = loop.time()
+            if cfg.sequential:
+                r1, ms1 = await self.b1.exchange(cmd)
+                r2, ms2 = await self.b2.request(board2.REQ_ALL)
+            else:
+                (r1, ms1), (r2, ms2) = await asyncio.gather(self.b1.exchange(cmd),
+                                                            self.b2.request(board2.REQ_ALL))
+            cycle_ms.append((loop.time() - c0) * 1000)
+            w0 = time.perf_counter()
+            # -- estimation
+            dl = (self.b1.left_counts - prev_l) * self.count_m
+            dr = (self.b1.right_counts - prev_r) * self.count_m
+            prev_l, prev_r = self.b1.left_counts, self.b1.right_counts
+            if r1 is not None:
+                self.odo.step(dr, dl)
+                self.ekf.predict_wheels(dr, dl)
+            mx = my = mth = None
+            if r2 is not None:
+                if not r2.pos_lost:
+                    mx = cfg.start[0] + self.b2.x_counts * M_PER_COUNT
+                    my = cfg.start[1] + self.b2.y_counts * M_PER_COUNT
+                if not r2.hdg_invalid:
+                    mth = hdg_to_heading(r2.hdg)  # type: ignore[arg-type]
+                self.ekf.correct(mx, my, mth)
+            # -- links
+            for drv in (self.b1, self.b2):
+                if drv.stats.link_down:
+                    if drv.name not in down_since:
+                        down_since[drv.name] = t_k
+                        self.log(f"{drv.name} link down ({drv.stats.consecutive_timeouts} "
+                                 f"consecutive timeouts); sending stop frames, still trying")
+                    elif t_k - down_since[drv.name] > cfg.give_up_s:
+                        raise MasterError(f"{drv.name} ({drv.tr.name}) link down for "
+                                          f"{cfg.give_up_s:.1f} s: no reply; giving up")
+                elif drv.name in down_since:
+                    self.log(f"{drv.name} link back after "
+                             f"{t_k - down_since.pop(drv.name):.2f} s")
+            # -- control
+            x, y, th = (float(v) for v in self.ekf.x)
+            dgoal = math.hypot(cfg.goal[0] - x, cfg.goal[1] - y)
+            theta_g = math.atan2(cfg.goal[1] - y, cfg.goal[0] - x)
+            ob = nearest(self.vision.latest())
+            theta_avoid = self.avoid.theta_avoid(t_k - t0, th, theta_g, ob, dgoal)
+            theta_err = math.degrees(wrap(th - theta_avoid))
+            vr, vl = self.flc(theta_err, dgoal)
+            vr, vl = float(vr), float(vl)
+            if dgoal <= cfg.tolerance_m:
+                reached, reason = True, "goal reached"
+            if reached or down_since:
+                cmd = board1.Command.stop(self._next_seq())
+            else:
+                cmd = command_from_velocities(self._next_seq(), vr, vl, cfg.min_duty)
+            cms = (time.perf_counter() - w0) * 1000
+            compute_ms.append(cms)
+            if self._writer is not None:
+                self._row(t_k, k, mx, my, mth, dgoal, theta_err, vr, vl, cmd, ms1, ms2, r1, r2,
+                          bool(down_since), ob, cms)
+            k += 1
+            if reached:
+                break
+        return MasterResult(reached, reason, k, 0.0, missed, tuple(self.odo.x),  # type: ignore
+                            tuple(float(v) for v in self.ekf.x), self.clock.now(),  # type: ignore
+                            self.b1.stats.as_dict(), self.b2.stats.as_dict(), compute_ms,
+                            cycle_ms)
+
+    def _row(self, t, k, mx, my, mth, dgoal, terr, vr, vl, cmd, ms1, ms2, r1, r2, down, ob,
+             cms) -> None:  # noqa: ANN001
+        o, e = self.odo.x, self.ekf.x  # type: ignore[union-attr]
+        f = lambda v: "" if v is None or (isinstance(v, float) and math.isnan(v)) else (  # noqa: E731
+            f"{v:.6f}" if isinstance(v, float) else v)
+        self._writer.writerow([  # type: ignore[union-attr]
+            f"{t:.6f}", k, f(o[0]), f(o[1]), f(o[2]), f(float(e[0])), f(float(e[1])),
+            f(float(e[2])), f(mx), f(my), f(mth), f(dgoal), f(terr), f(vr), f(vl), cmd.seq,
+            cmd.dir1, cmd.dir2, cmd.brake, cmd.pwm1, cmd.pwm2, f(ms1), f(ms2),
+            int(r1 is not None), int(r2 is not None), r1.wdt if r1 else "",
+            r1.cerr if r1 else "", r2.hdg_invalid if r2 else "", r2.pos_lost if r2 else "",
+            int(down), int(self.avoid.active), f(ob.d_m if ob else None),
+            f(math.degrees(ob.bearing_rad) if ob else None), f"{cms:.4f}"])
+
+
+def summary_numbers(values: list[float]) -> dict[str, float]:
+    arr = np.asarray([v for v in values if not math.isnan(v)])
+    if len(arr) == 0:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)),
+            "max": float(arr.max())}

@@ -1,0 +1,123 @@
+"""``hil master``: the PC104 program against any pair of ports (ptys, /dev/ttyS*, URLs)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import signal
+import sys
+from typing import IO, Any
+
+from master.program import Master, MasterConfig, MasterError, MasterResult
+from master.vision import NoVision, SocketVision
+from protocols.errors import ConfigError, LinkError
+from protocols.link import SerialTransport, run
+from protocols.link.clock import try_realtime_priority
+
+from .cli import nonneg_float, point, positive_int
+
+
+def add_master_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--telemetry", metavar="FILE", help="write the per-cycle telemetry CSV")
+    p.add_argument("--avoidance", choices=["tangent", "literal", "off"], default="tangent",
+                   help="eqs. 24-26 reading (default tangent; see docs/protocol.md)")
+    p.add_argument("--min-duty", type=nonneg_float, default=0.06,
+                   help="deadband compensation, fraction of full duty (default 0.06)")
+    p.add_argument("--give-up-s", type=nonneg_float, default=3.0,
+                   help="exit when a link stays down this long (default 3 s)")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("master", help="run the master program against two ports")
+    p.add_argument("--com1", required=True, help="board I port: pty path, /dev/ttyS0 or URL")
+    p.add_argument("--com2", required=True, help="board II port")
+    p.add_argument("--vision", help="vision source (the rig's Unix socket path); default none")
+    p.add_argument("--goal", type=point, required=True, metavar="X,Y", help="goal in metres")
+    p.add_argument("--start", type=point, default=(0.0, 0.0), metavar="X,Y",
+                   help="where the robot stands when the position counters are zeroed")
+    p.add_argument("--tolerance", type=nonneg_float, default=0.10, help="goal tolerance (m)")
+    p.add_argument("--time-limit", type=nonneg_float, default=120.0, help="seconds")
+    p.add_argument("--baud", type=positive_int, default=9600)
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    add_master_arguments(p)
+    p.set_defaults(func=main)
+
+
+def open_telemetry(path: str | None) -> IO[str] | None:
+    if not path:
+        return None
+    try:
+        return open(path, "w", newline="")  # noqa: SIM115
+    except OSError as e:
+        raise ConfigError(f"--telemetry {path}: {e.strerror}") from None
+
+
+def stderr_log(msg: str) -> None:
+    print(f"hil master: {msg}", file=sys.stderr, flush=True)
+
+
+async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None,
+                     baud: int) -> MasterResult:
+    """Open everything (a failure here is a usage error: nothing has moved), then run."""
+    try:
+        t1 = SerialTransport(com1, baud)
+    except LinkError as e:
+        raise ConfigError(f"--com1: {e}") from None
+    try:
+        t2 = SerialTransport(com2, baud)
+    except LinkError as e:
+        t1.close()
+        raise ConfigError(f"--com2: {e}") from None
+    src: Any = SocketVision(vision) if vision else NoVision()
+    try:
+        await src.start()
+    except LinkError as e:
+        t1.close()
+        t2.close()
+        raise ConfigError(f"--vision: {e}") from None
+    m = Master(cfg, t1, t2, src)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, m.stop_requested.set)
+    try:
+        return await m.run()
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+        await src.close()
+        t1.close()
+        t2.close()
+
+
+def main(args: argparse.Namespace) -> int:
+    tel = open_telemetry(args.telemetry)
+    cfg = MasterConfig(goal=args.goal, start=args.start, tolerance_m=args.tolerance,
+                       time_limit_s=args.time_limit, avoidance=args.avoidance,
+                       min_duty=args.min_duty, give_up_s=args.give_up_s, telemetry=tel,
+                       log=stderr_log)
+    try_realtime_priority()
+    try:
+        res = run(lambda: run_master(cfg, args.com1, args.com2, args.vision, args.baud))
+    except MasterError as e:
+        print(f"hil master: error: {e}", file=sys.stderr)
+        return 1
+    finally:
+        if tel is not None:
+            tel.close()
+    out = {"goal_reached": res.goal_reached, "reason": res.reason, "cycles": res.cycles,
+           "time_s": round(res.time_s, 3), "missed_periods": res.missed_periods,
+           "ekf": [round(v, 4) for v in res.ekf], "odometry": [round(float(v), 4)
+                                                              for v in res.odometry],
+           "com1": res.com1, "com2": res.com2, "stop_sent": res.stop_sent}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{res.reason} after {res.time_s:.1f} s ({res.cycles} cycles); EKF "
+              f"({res.ekf[0]:.3f}, {res.ekf[1]:.3f}) m; COM1 {res.com1['frames']} frames, "
+              f"{res.com1['timeouts']} timeouts; COM2 {res.com2['frames']} frames, "
+              f"{res.com2['timeouts']} timeouts")
+    if res.reason == "stopped":
+        return 130
+    return 0 if res.goal_reached else 3
+

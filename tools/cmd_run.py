@@ -1,0 +1,190 @@
+"""``hil run``: the main job.  The rig (a separate process) and the master on ptys, to the
+goal or the time limit; then a summary and a run folder (telemetry.csv, truth.csv,
+trajectory.png, summary.json)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from master.program import MasterConfig, MasterError
+from protocols.errors import ConfigError
+from protocols.link import run as run_loop
+from protocols.link.clock import try_realtime_priority
+from sim import Scenario
+
+from .cli import nonneg_float
+from .cmd_master import add_master_arguments, open_telemetry, run_master
+from .cmd_rig import add_rig_arguments, rig_config
+from .plot import trajectory_png
+from .report import quantile
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="closed-loop run: rig and master on ptys, summary and plot")
+    add_rig_arguments(p)
+    add_master_arguments(p)
+    p.add_argument("--time-limit", type=nonneg_float, default=None,
+                   help="seconds (default: the scenario's duration_s)")
+    p.add_argument("--out", metavar="DIR", help="run folder (default runs/<time>-<scenario>)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    cfg_rig = rig_config(args)  # validates scenario, faults (exit 2 before anything starts)
+    scenario = cfg_rig.scenario
+    if scenario.goal is None:
+        raise ConfigError(f"scenario {scenario.name} has no [goal]")
+    out = Path(args.out) if args.out else ROOT / "runs" / (
+        time.strftime("%Y%m%d-%H%M%S") + f"-{scenario.name}")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"--out {out}: {e.strerror}") from None
+    tel_path = out / "telemetry.csv"
+    tel = open_telemetry(str(tel_path))
+    if not args.json:
+        print(f"hil run: scenario {scenario.name}, run folder {out}", file=sys.stderr)
+    rig_args = [sys.executable, "-m", "tools.cli", "rig", "--scenario",
+                str(scenario.source), "--truth", str(out / "truth.csv"),
+                "--baud", str(args.baud),
+                "--fw-latency-ms", ",".join(str(v * 1000) for v in args.fw_latency_ms),
+                "--fault-seed", str(args.fault_seed)]
+    if args.seed is not None:
+        rig_args += ["--seed", str(args.seed)]
+    for f in args.fault:
+        rig_args += ["--fault", f]
+    rig_args += ["--fault-log", args.fault_log or str(out / "faults.jsonl")]
+    rig = subprocess.Popen(rig_args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        line = rig.stdout.readline() if rig.stdout else ""
+        if not line:
+            err = rig.stderr.read().strip() if rig.stderr else ""
+            raise MasterError(f"the rig did not start: {err.splitlines()[-1] if err else '?'}")
+        info = json.loads(line)
+        g = scenario.data["goal"]
+        x0, y0, _ = scenario.start
+        limit = args.time_limit if args.time_limit is not None else \
+            scenario.data["scenario"]["duration_s"]
+        progress = _Progress(not args.json, limit)
+        cfg = MasterConfig(goal=(g["x_m"], g["y_m"]), start=(x0, y0), tolerance_m=g["tolerance_m"],
+                           time_limit_s=limit, avoidance=args.avoidance, min_duty=args.min_duty,
+                           give_up_s=args.give_up_s, telemetry=tel, log=progress.log)
+        try_realtime_priority()
+        try:
+            res = run_loop(lambda: run_master(cfg, info["com1"], info["com2"], info["vision"],
+                                              args.baud))
+        finally:
+            tel.close()  # type: ignore[union-attr]
+    finally:
+        if rig.poll() is None:
+            rig.send_signal(signal.SIGTERM)
+        try:
+            rig.wait(10)
+        except subprocess.TimeoutExpired:
+            rig.kill()
+        rig_err = rig.stderr.read() if rig.stderr else ""
+        for s in (rig.stdout, rig.stderr):
+            if s:
+                s.close()
+    summary = summarise(out, scenario, res, rig_err)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print_summary(summary)
+    return 0 if summary["goal_reached"] else 3
+
+
+class _Progress:
+    def __init__(self, enabled: bool, limit: float) -> None:
+        self.enabled = enabled
+
+    def log(self, msg: str) -> None:
+        if self.enabled:
+            print(f"hil run: {msg}", file=sys.stderr, flush=True)
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _truth_at(truth: list[tuple[float, float, float, float]], t: float) -> tuple[float, float]:
+    best = min(truth, key=lambda r: abs(r[0] - t))
+    return best[1], best[2]
+
+
+def summarise(out: Path, scenario: Scenario, res: Any, rig_err: str) -> dict[str, Any]:
+    tel = _read_csv(out / "telemetry.csv")
+    rows = _read_csv(out / "truth.csv")
+    truth = [(float(r["t_monotonic"]), float(r["x_m"]), float(r["y_m"]), float(r["theta_rad"]))
+             for r in rows if not r["event"]]
+    coll = [(float(r["x_m"]), float(r["y_m"])) for r in rows if r["event"]]
+    t_end = res.t_end
+    truth_run = [r for r in truth if r[0] <= t_end + 0.05]
+    tx, ty = _truth_at(truth_run or truth, t_end)
+    path = sum(math.hypot(b[1] - a[1], b[2] - a[2]) for a, b in zip(truth_run, truth_run[1:],
+                                                                     strict=False))
+    gx, gy = scenario.goal  # type: ignore[misc]
+    exch = [float(r["com1_ms"]) for r in tel if r["com1_ms"]]
+    exch2 = [float(r["com2_ms"]) for r in tel if r["com2_ms"]]
+    odo = [(float(r["odo_x_m"]), float(r["odo_y_m"])) for r in tel]
+    ekf = [(float(r["ekf_x_m"]), float(r["ekf_y_m"])) for r in tel]
+    trajectory_png(str(out / "trajectory.png"), scenario, [(r[1], r[2]) for r in truth_run],
+                   odo, ekf, coll,
+                   f"{scenario.name}: {'goal reached' if res.goal_reached else res.reason} "
+                   f"in {res.time_s:.1f} s")
+    fin_goal = math.hypot(tx - gx, ty - gy)
+    return {
+        "scenario": scenario.name,
+        "goal_reached": bool(res.goal_reached),
+        "reason": res.reason,
+        "collisions": len(coll),
+        "time_s": round(res.time_s, 3),
+        "path_length_m": round(path, 4),
+        "final_goal_distance_m": round(fin_goal, 4),
+        "final_error_odometry_m": round(math.hypot(res.odometry[0] - tx,
+                                                   res.odometry[1] - ty), 4),
+        "final_error_ekf_m": round(math.hypot(res.ekf[0] - tx, res.ekf[1] - ty), 4),
+        "exchange_ms_p50": round(quantile(exch, 0.5), 3),
+        "exchange_ms_p99": round(quantile(exch, 0.99), 3),
+        "com2_exchange_ms_p50": round(quantile(exch2, 0.5), 3),
+        "com2_exchange_ms_p99": round(quantile(exch2, 0.99), 3),
+        "missed_periods": res.missed_periods,
+        "cycles": res.cycles,
+        "frames": res.com1["frames"] + res.com2["frames"],
+        "checksum_errors": res.com1["checksum_errors"] + res.com2["checksum_errors"],
+        "timeouts": res.com1["timeouts"] + res.com2["timeouts"],
+        "com1": res.com1,
+        "com2": res.com2,
+        "stop_sent": res.stop_sent,
+        "run_dir": str(out),
+    }
+
+
+def print_summary(s: dict[str, Any]) -> None:
+    ok = "reached" if s["goal_reached"] else f"NOT reached ({s['reason']})"
+    print(f"scenario {s['scenario']}: goal {ok} in {s['time_s']:.1f} s, path "
+          f"{s['path_length_m']:.2f} m, {s['collisions']} collisions, "
+          f"{s['final_goal_distance_m'] * 100:.1f} cm from the goal (truth)")
+    print(f"final position error: odometry {s['final_error_odometry_m'] * 1000:.1f} mm, "
+          f"EKF {s['final_error_ekf_m'] * 1000:.1f} mm")
+    print(f"links: {s['frames']} frames, {s['checksum_errors']} checksum errors, "
+          f"{s['timeouts']} timeouts, {s['missed_periods']} missed periods; exchange COM1 "
+          f"p50 {s['exchange_ms_p50']:.2f} ms p99 {s['exchange_ms_p99']:.2f} ms, COM2 p50 "
+          f"{s['com2_exchange_ms_p50']:.2f} ms p99 {s['com2_exchange_ms_p99']:.2f} ms")
+    print(f"run folder: {s['run_dir']} (telemetry.csv, truth.csv, trajectory.png)")
