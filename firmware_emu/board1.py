@@ -53,6 +53,7 @@ class Board1Core:
         self.offset = (0, 0)  # raw counter values at the last ZERO
         self.stats = Board1Stats()
         self.last_command: board1.Command | None = None
+        self.last_command_t = float("-inf")
 
     # -- the sans-I/O interface ---------------------------------------------------------
     def receive(self, data: bytes, times: list[float]) -> list[Output]:
@@ -62,6 +63,10 @@ class Board1Core:
             for ev in self.deframer.feed(bytes([b]), t):
                 self._event(ev, out)
         return out
+
+    def acts_on(self, b: int) -> bool:
+        """Does byte ``b`` complete something that touches the world?"""
+        return self.deframer.completes(b)
 
     def next_deadline(self) -> float | None:
         ds = [d for d in (self.deframer.next_deadline(), self.watchdog_at) if d is not None]
@@ -105,6 +110,7 @@ class Board1Core:
     def _command(self, cmd: board1.Command, t: float, out: list[Output]) -> None:
         self.stats.good += 1
         self.last_command = cmd
+        self.last_command_t = t
         if cmd.zero:
             self.offset = self._raw(t)
         self.drive.set_bridges(t, cmd.dir1, cmd.dir2, cmd.brake, cmd.pwm1, cmd.pwm2)

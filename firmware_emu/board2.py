@@ -46,6 +46,9 @@ class Board2Core:
     def receive(self, data: bytes, times: list[float]) -> list[Output]:
         return [self._request(b, t) for b, t in zip(data, times, strict=True)]
 
+    def acts_on(self, b: int) -> bool:
+        return True
+
     def next_deadline(self) -> float | None:
         return None
 

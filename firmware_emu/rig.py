@@ -67,7 +67,15 @@ class Rig:
     async def start(self) -> None:
         cfg = self.cfg
         self.t0 = self.clock.now()
-        self.sim = Simulator(cfg.scenario, seed=cfg.seed)
+        # The serial boards read encoders, compass and position; the vision source reads
+        # the stereo camera.  The IR rangers, sonars and gyro belong to other platforms:
+        # switching them off here saves the rig their cost and changes nothing else
+        # (every sensor draws from its own seeded stream).
+        sc = cfg.scenario.replace(**{f"sensors.{s}.enabled": False for s in ("ir", "sonar",
+                                                                              "gyro")})
+        if not cfg.vision:
+            sc = sc.replace(**{"sensors.stereo.enabled": False})
+        self.sim = Simulator(sc, seed=cfg.seed)
         backend = SimBackend(self.sim, self.t0)
         self.board1 = Board1Core(backend, cfg.fw_latency_s[0], watchdog_enabled=cfg.watchdog)
         self.board2 = Board2Core(backend, cfg.fw_latency_s[1])
@@ -127,7 +135,7 @@ class Rig:
     async def _ticker(self) -> None:
         """Keep the world moving (truth, collisions, vision) when nobody asks."""
         assert self.sim is not None
-        period = 0.010
+        period = 0.025  # 40 Hz: above the 15 Hz stereo rate; truth rows stay at 10 ms
         k = 1
         while True:
             await self.clock.sleep_until(self.t0 + k * period, precise=False)

@@ -1,8 +1,10 @@
 """The only board code that meets the event loop: feeds a core from a WirePort.
 
-Each received byte is handed to the core once its wire-completion time has
-come (so the world is never asked about the future), timers fire at the
-core's deadlines, and replies go to the WirePort's absolute transmit schedule.
+Each received byte is handed to the core with its wire-completion time; a
+byte that completes a frame is handed over only once that time has come, so
+the world is never asked about the future (bytes that only extend a partial
+frame need no wait: one wake-up per frame, not per byte).  Timers fire at
+the core's deadlines; replies go to the WirePort's absolute transmit schedule.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from .faults import FaultInjector
 
 class Core(Protocol):
     def receive(self, data: bytes, times: list[float]) -> list[tuple[bytes, float]]: ...
+    def acts_on(self, b: int) -> bool: ...
     def next_deadline(self) -> float | None: ...
     def handle_timer(self, now: float) -> list[tuple[bytes, float]]: ...
 
@@ -31,7 +34,7 @@ class BoardRunner:
         self.wire = wire
         self.faults = faults
         self.clock = clock or Clock()
-        self._wake = asyncio.Event()
+        self._wake_fut: asyncio.Future[None] | None = None
         self.error: LinkError | None = None
         self.bytes_in = 0
 
@@ -48,13 +51,14 @@ class BoardRunner:
                 if self.faults is not None:
                     data, times = self.faults.rx(data, times)
                 for b, t in zip(data, times, strict=True):
-                    if self.clock.now() < t:
+                    if self.clock.now() < t and self.core.acts_on(b):
                         await self.clock.sleep_until(t, precise=False)
                     if self.faults is not None and self.faults.frozen(t):
                         self.faults.log.add(t, self.faults.port, "freeze", ignored=b)
                         continue
                     self._emit(self.core.receive(bytes([b]), [t]))
-                self._wake.set()
+                if self._wake_fut is not None and not self._wake_fut.done():
+                    self._wake_fut.set_result(None)
         finally:
             timer.cancel()
 
@@ -62,20 +66,16 @@ class BoardRunner:
         loop = asyncio.get_running_loop()
         while True:
             dl = self.core.next_deadline()
-            self._wake.clear()
+            fut = self._wake_fut = loop.create_future()
             if dl is None:
-                await self._wake.wait()
+                await fut
                 continue
             if loop.time() < dl:
-                fut = loop.create_future()
                 h = loop.call_at(dl, lambda f=fut: f.done() or f.set_result(None))
-                w = asyncio.ensure_future(self._wake.wait())
-                w.add_done_callback(lambda _w, f=fut: f.done() or f.set_result(None))
                 try:
                     await fut
                 finally:
                     h.cancel()
-                    w.cancel()
                 continue
             if self.faults is not None and self.faults.frozen(dl):
                 # a hung board runs no timers either; look again after the window

@@ -25,6 +25,17 @@ class MF:
     kind: str
     pts: tuple[float, ...]
 
+    def trapezoid(self) -> tuple[float, float, float, float]:
+        """The same set as a trapezoid (a, b, c, d); shoulders have infinite sides."""
+        if self.kind == "tri":
+            a, b, c = self.pts
+            return a, b, b, c
+        if self.kind == "left":
+            b, c = self.pts
+            return -np.inf, -np.inf, b, c
+        a, b = self.pts
+        return a, b, np.inf, np.inf
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         if self.kind == "tri":
@@ -53,6 +64,30 @@ def right(a: float, b: float) -> MF:
     return MF("right", (a, b))
 
 
+class SetBank:
+    """All sets of one input evaluated together: shape (n_sets, *x.shape)."""
+
+    def __init__(self, mfs: Mapping[str, MF]) -> None:
+        self.names = list(mfs)
+        t = np.array([mfs[n].trapezoid() for n in self.names], dtype=float)
+        self.a, self.b, self.c, self.d = (t[:, i] for i in range(4))
+        with np.errstate(invalid="ignore"):  # inf - inf on shoulder sides, masked below
+            self.rise = np.where(self.b > self.a, self.b - self.a, 1.0)
+            self.fall = np.where(self.d > self.c, self.d - self.c, 1.0)
+        self.has_rise = np.isfinite(self.a) & (self.b > self.a)
+        self.has_fall = np.isfinite(self.d) & (self.d > self.c)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        ex = (slice(None),) + (None,) * x.ndim
+        with np.errstate(invalid="ignore"):
+            up = np.where(self.has_rise[ex], (x - self.a[ex]) / self.rise[ex],
+                          np.where(x >= self.b[ex], 1.0, 0.0))
+            down = np.where(self.has_fall[ex], (self.d[ex] - x) / self.fall[ex],
+                            np.where(x <= self.c[ex], 1.0, 0.0))
+        return np.clip(np.minimum(up, down), 0.0, 1.0)
+
+
 class RuleTable:
     """A two-input rule table: rows are sets of input 1, columns sets of input 2, each cell
     names an output set.  Undefined sets are refused at load with the rule named."""
@@ -79,12 +114,19 @@ class RuleTable:
                                       f"output set {out!r} is not defined")
                 self.rules.append((r, c, out))
         self._centres = np.array([self.outputs[o] for _, _, o in self.rules])
+        self.row_bank, self.col_bank = SetBank(self.rows), SetBank(self.cols)
+        self._ri = np.array([self.row_bank.names.index(r) for r, _, _ in self.rules])
+        self._ci = np.array([self.col_bank.names.index(c) for _, c, _ in self.rules])
+
+    def strengths(self, mu_row: np.ndarray, mu_col: np.ndarray) -> np.ndarray:
+        """Firing strength of every rule (min of its two antecedents): (n_rules, ...)."""
+        return np.minimum(mu_row[self._ri], mu_col[self._ci])
 
     def evaluate(self, x_row: np.ndarray, x_col: np.ndarray) -> np.ndarray:
         """Weighted-average defuzzification (Choomuang eq. 23) over all rules."""
-        mr = {k: f(x_row) for k, f in self.rows.items()}
-        mc = {k: f(x_col) for k, f in self.cols.items()}
-        w = np.stack([np.minimum(mr[r], mc[c]) for r, c, _ in self.rules])
+        return self.defuzz(self.strengths(self.row_bank(x_row), self.col_bank(x_col)))
+
+    def defuzz(self, w: np.ndarray) -> np.ndarray:
         den = w.sum(axis=0)
         num = np.tensordot(self._centres, w, axes=1)
         return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
@@ -137,4 +179,6 @@ class ChoomuangFLC:
                  ) -> tuple[np.ndarray, np.ndarray]:
         th = np.clip(theta_error_deg, -90.0, 90.0)
         d = np.clip(d_error_m, 0.0, 5.0)
-        return self.right.evaluate(d, th), self.left.evaluate(d, th)
+        mu_d, mu_th = self.right.row_bank(d), self.right.col_bank(th)  # shared by both tables
+        w = self.right.strengths(mu_d, mu_th)  # same antecedents in both tables
+        return self.right.defuzz(w), self.left.defuzz(w)

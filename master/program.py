@@ -164,9 +164,12 @@ class Master:
         try:
             await self.startup()
             result = await self._loop()
-        except (asyncio.CancelledError, KeyboardInterrupt):
+        except LinkError as e:
             await self.send_stop()
-            raise
+            name = "COM1" if e.port == self.b1.tr.name else "COM2"
+            raise MasterError(f"{name} link lost: {e} (the board or the rig went away); "
+                              f"motors: stop frame {'sent' if self.stop_sent else 'NOT sent'}"
+                              ) from e
         except BaseException:
             await self.send_stop()
             raise

@@ -55,6 +55,12 @@ class Deframer:
         """Bytes of the partial frame held now (at most one frame length)."""
         return bytes(self._buf)
 
+    def completes(self, b: int) -> bool:
+        """Would feeding byte ``b`` now complete a frame candidate (a checksum decision)?"""
+        if self._buf:
+            return len(self._buf) + 1 >= self._need
+        return self._lengths.get(b) == 1
+
     def next_deadline(self) -> float | None:
         """When ``handle_timer`` must be called to drop a partial frame, or None."""
         if self._buf and self._gap is not None:

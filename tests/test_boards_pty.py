@@ -189,6 +189,8 @@ def test_rig_links_stdout_and_sigterm(tmp_path):
         assert os.path.realpath(links / "com1") == os.path.realpath(info["com1"])
         assert os.path.realpath(links / "com2") == os.path.realpath(info["com2"])
         assert (links / "vision").is_socket()
+        import time
+        time.sleep(0.3)
         rc = r.stop()
         rest = r.proc.stdout.read()
     assert rc == 0 and rest == ""  # exactly one line on stdout

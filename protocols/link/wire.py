@@ -30,7 +30,7 @@ class WirePort:
         self.clock = clock or Clock()
         self._heap: list[tuple[float, int, bytes]] = []
         self._seq = itertools.count()
-        self._wake = asyncio.Event()
+        self._wake_fut: asyncio.Future[None] | None = None
         self._writer: asyncio.Task[None] | None = None
         self.bytes_sent = 0
 
@@ -45,17 +45,19 @@ class WirePort:
             times = [max(start, self.tx.busy_until - len(data) * self.t_byte)] * len(data)
         for b, t in zip(data, times, strict=True):
             heapq.heappush(self._heap, (t, next(self._seq), bytes([b])))
+        self._kick()
+        return times
+
+    def _kick(self) -> None:
         if self._writer is None or self._writer.done():
             self._writer = asyncio.get_running_loop().create_task(self._write_loop())
-        self._wake.set()
-        return times
+        if self._wake_fut is not None:
+            _resolve(self._wake_fut)
 
     def send_raw_at(self, data: bytes, t: float) -> None:
         """Write ``data`` at time ``t`` outside the reply schedule (fault injection)."""
         heapq.heappush(self._heap, (t, next(self._seq), bytes(data)))
-        if self._writer is None or self._writer.done():
-            self._writer = asyncio.get_running_loop().create_task(self._write_loop())
-        self._wake.set()
+        self._kick()
 
     @property
     def idle(self) -> bool:
@@ -73,22 +75,18 @@ class WirePort:
         spin = 0.0 if virtual else self.clock.spin_s
         while True:
             if not self._heap:
-                self._wake.clear()
-                await self._wake.wait()
+                self._wake_fut = loop.create_future()
+                await self._wake_fut
                 continue
             t = self._heap[0][0]
             if loop.time() < t - spin:
                 # one future, resolved by the timer or by send() (an earlier byte)
-                self._wake.clear()
-                fut = loop.create_future()
+                fut = self._wake_fut = loop.create_future()
                 handle = loop.call_at(t - spin, _resolve, fut)
-                waiter = loop.create_task(self._wake.wait())
-                waiter.add_done_callback(lambda _w, f=fut: _resolve(f))
                 try:
                     await fut
                 finally:
                     handle.cancel()
-                    waiter.cancel()
                 continue
             if not virtual:
                 while time.monotonic() < t:

@@ -1,0 +1,254 @@
+"""The master: pure parts, closed loops in virtual time, and the real thing over ptys."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from firmware_emu.rig import Rig, RigConfig
+from master.avoidance import Avoidance, Obstacle, literal, nearest
+from master.closedloop import run_virtual
+from master.estimation import PaperEKF, f, jacobians
+from master.fuzzy import ChoomuangFLC, RuleTable, tri
+from master.program import command_from_velocities
+from protocols.errors import ConfigError
+from protocols.link import Clock
+from sim import load_scenario
+
+from .rigproc import ROOT, RigProcess
+
+
+# -- pure parts ---------------------------------------------------------------------------
+@pytest.mark.parametrize("x,u", [((0.1, -0.2, 0.3), (0.01, 0.008)),
+                                 ((1.0, 2.0, -2.9), (-0.004, 0.006)),
+                                 ((0.0, 0.0, 1.57), (0.02, 0.02))])
+def test_paper_jacobians_match_finite_differences(x, u):
+    x, u, b = np.array(x), np.array(u), 0.208
+    A, B = jacobians(x, u, b)
+    eps = 1e-7
+    num_a = np.column_stack([(f(x + eps * e, u, b) - f(x - eps * e, u, b)) / (2 * eps)
+                             for e in np.eye(3)])
+    num_b = np.column_stack([(f(x, u + eps * e, b) - f(x, u - eps * e, b)) / (2 * eps)
+                             for e in np.eye(2)])
+    assert A == pytest.approx(num_a, abs=1e-6)
+    assert B == pytest.approx(num_b, abs=1e-6)
+
+
+def test_ekf_skips_invalid_measurements_and_wraps_heading():
+    ekf = PaperEKF(0.0, 0.0, math.radians(179.0), 0.208)
+    ekf.predict_wheels(0.0, 0.0)
+    ekf.correct(None, None, math.radians(-179.0))  # 2 degrees away across the wrap
+    assert abs(math.degrees(ekf.x[2])) > 178.9  # moved toward -179 the short way
+    before = ekf.x.copy()
+    ekf.correct(None, None, None)
+    assert np.array_equal(ekf.x, before)
+    ekf.correct(0.5, None, None)  # x only: y untouched except through correlation
+    assert ekf.x[0] > 0.1 and abs(ekf.x[1] - before[1]) < 1e-4  # y only via P's correlation
+
+
+def test_flc_paper_examples_and_directions():
+    flc = ChoomuangFLC()
+    right, left = flc(0.0, 1.0)  # ZE and N: left SLBW, right SLFW: straight, slowly
+    assert right == pytest.approx(30.0) and left == pytest.approx(-30.0)
+    right, left = flc(0.0, 0.0)  # every Z rule says S
+    assert right == 0 and left == 0
+    right, left = flc(30.0, 2.0)  # theta_error > 0 turns clockwise: left faster forward
+    assert -left > right
+    grid_r, grid_l = flc(np.linspace(-90, 90, 7), np.full(7, 4.0))
+    assert grid_r.shape == (7,)
+
+
+def test_set_banks_equal_the_membership_functions():
+    from master.fuzzy import DIST_MF, THETA_MF, SetBank
+    for mfs, xs in ((THETA_MF, np.linspace(-120, 120, 2401)), (DIST_MF, np.linspace(-1, 6, 701))):
+        bank = SetBank(mfs)
+        mu = bank(xs)
+        for i, name in enumerate(bank.names):
+            assert np.array_equal(mu[i], mfs[name](xs)), name
+
+
+def test_rule_base_with_undefined_set_is_refused():
+    with pytest.raises(ConfigError, match="IF A AND X THEN BIG: output set 'BIG'"):
+        RuleTable("t", {"A": tri(0, 1, 2)}, {"X": tri(0, 1, 2)}, {"S": 0.0}, {"A": ["BIG"]},
+                  ["X"])
+    with pytest.raises(ConfigError, match="row set 'Q'"):
+        RuleTable("t", {"A": tri(0, 1, 2)}, {"X": tri(0, 1, 2)}, {"S": 0.0}, {"Q": ["S"]},
+                  ["X"])
+
+
+def test_velocity_to_command_mirrored_left_motor():
+    fwd = command_from_velocities(3, 50.0, -50.0)  # right FW, left BW = robot forward
+    assert (fwd.dir1, fwd.dir2) == (1, 0) and fwd.pwm1 == fwd.pwm2 > 128
+    back = command_from_velocities(3, -50.0, 50.0)
+    assert (back.dir1, back.dir2) == (0, 1)
+    assert command_from_velocities(0, 0.0, 0.0).pwm1 == 0
+    assert command_from_velocities(0, 1.0, 0.0).pwm2 == round((0.06 + 0.94 * 0.01) * 255)
+
+
+def test_avoidance_equations():
+    ob = Obstacle(2.0, math.radians(5.0))  # ahead, slightly left
+    # literal eqs. 24-25: theta_obs = world direction; theta_d < 0 -> theta_g - theta_obs
+    assert literal(0.3, 0.0, ob) == pytest.approx(-(0.3 + math.radians(5.0)))
+    ob_r = Obstacle(2.0, math.radians(-5.0))
+    assert literal(0.3, 0.0, ob_r) == pytest.approx(0.3 - math.radians(5.0))
+    av = Avoidance("tangent")
+    steer = av.theta_avoid(0.0, 0.0, 0.0, ob, 4.0)
+    assert steer < -math.radians(4.0)  # obstacle on the left: pass it on its right
+    assert av.theta_avoid(0.1, 0.0, 0.0, ob_r, 4.0) > math.radians(4.0)
+    # not in the way (far to the side, or beyond the goal) -> the goal direction
+    assert Avoidance().theta_avoid(0, 0, 0.2, Obstacle(2.0, math.radians(60)), 4.0) == 0.2
+    assert Avoidance().theta_avoid(0, 0, 0.2, ob, 1.5) == 0.2
+    assert nearest(np.array([[0.0, 0.0, 0.0]])) is None  # the paper's "no obstacle"
+    assert nearest(np.array([[0.3, 0.0, 0], [7.0, 0, 0], [2.0, 1.0, 0]])).d_m == \
+        pytest.approx(math.hypot(2, 1))
+
+
+# -- closed loops in virtual time -----------------------------------------------------------
+def test_default_scenario_closed_loop_virtual():
+    r = run_virtual(load_scenario("default"))
+    assert r.result.goal_reached and not r.collisions
+    g = load_scenario("default").goal
+    assert math.hypot(r.final_truth[0] - g[0], r.final_truth[1] - g[1]) < 0.15
+    assert r.result.com1["exchange_ms_p50"] == pytest.approx(13.0, abs=0.01)  # 12 T + 0.5 ms
+    assert r.result.com2["exchange_ms_p50"] == pytest.approx(10.717, abs=0.01)
+    assert r.result.missed_periods == 0
+
+
+def test_ekf_beats_odometry_with_wheel_diameter_error_over_seeds():
+    sc = load_scenario("default").replace(**{"errors.wheel_diameter_left": 0.01})
+    ekf, odo = [], []
+    for seed in (11, 12, 13):
+        r = run_virtual(sc, seed=seed)
+        ekf.append(r.final_error("ekf"))
+        odo.append(r.final_error("odometry"))
+    # measured: EKF 1-3 mm, odometry 0.25-0.3 m (the Table 5 claim, by a wide margin)
+    assert all(e < o / 5 for e, o in zip(ekf, odo, strict=True)), (ekf, odo)
+    assert max(ekf) < 0.02 and min(odo) > 0.05
+
+
+def test_flagged_measurements_are_not_fed_in():
+    from firmware_emu.faults import parse_fault_specs
+    faults = parse_fault_specs(["com2:hdg_invalid=2+30", "com2:pos_lost=2+30"])
+    sc = load_scenario("default").replace(**{"errors.wheel_diameter_left": 0.01})
+    r = run_virtual(sc, seed=4, faults=faults)
+    # with both sensors flagged from 2 s on, the EKF can only dead-reckon: its error grows
+    # like odometry's instead of staying at millimetres
+    assert r.final_error("ekf") > 0.05
+
+
+def test_frozen_board_link_down_then_recovers():
+    from firmware_emu.faults import parse_fault_specs
+    logs: list[str] = []
+    r = run_virtual(load_scenario("default"), faults=parse_fault_specs(["com1:freeze=3+0.5"]),
+                    log=logs.append)
+    assert r.result.goal_reached
+    assert any("COM1 link down" in m for m in logs) and any("link back" in m for m in logs)
+    assert r.result.com1["timeouts"] >= 5
+
+
+# -- over ptys, in real time -----------------------------------------------------------------
+def _hil(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "tools.cli", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.realtime
+def test_main_job_over_ptys_reaches_goal(tmp_path):
+    p = _hil("run", "--out", str(tmp_path / "run"), "--json")
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    for key in ("goal_reached", "collisions", "time_s", "path_length_m",
+                "final_error_odometry_m", "final_error_ekf_m", "exchange_ms_p50",
+                "exchange_ms_p99", "missed_periods", "checksum_errors", "timeouts", "run_dir"):
+        assert key in s
+    assert s["goal_reached"] and s["collisions"] == 0
+    assert s["final_error_ekf_m"] < s["final_error_odometry_m"]
+    assert 13.0 <= s["exchange_ms_p50"] < 14.5  # never faster than the wire
+    for name in ("telemetry.csv", "truth.csv", "trajectory.png", "summary.json"):
+        assert (tmp_path / "run" / name).stat().st_size > 100
+
+
+@pytest.mark.realtime
+def test_one_percent_corruption_on_both_ports(tmp_path):
+    p = _hil("run", "--out", str(tmp_path / "run"), "--json", "--fault", "com1:flip=0.01",
+             "--fault", "com2:flip=0.01", "--fault-seed", "5")
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    assert s["goal_reached"] and s["collisions"] == 0
+    assert s["checksum_errors"] > 0 and s["timeouts"] > 0
+    flips = [json.loads(line) for line in (tmp_path / "run" / "faults.jsonl").open()]
+    assert len(flips) > 20 and {e["fault"] for e in flips} == {"flip"}
+
+
+@pytest.mark.realtime
+def test_killing_the_rig_mid_run_is_reported(tmp_path):
+    with RigProcess() as rig:
+        master = subprocess.Popen(
+            [sys.executable, "-m", "tools.cli", "master", "--com1", rig.info["com1"], "--com2",
+             rig.info["com2"], "--goal", "3,1"], cwd=ROOT, stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True)
+        try:
+            import time
+            time.sleep(2.0)
+            os.kill(rig.proc.pid, signal.SIGKILL)
+            rig.proc.wait(5)
+            _, err = master.communicate(timeout=15)
+        finally:
+            if master.poll() is None:
+                master.kill()
+    assert master.returncode not in (0, None)
+    lines = [ln for ln in err.splitlines() if "error" in ln]
+    assert len(lines) == 1 and ("COM1 link lost" in lines[0] or "COM2 link lost" in lines[0])
+    assert "Traceback" not in err
+
+
+@pytest.mark.realtime
+async def test_ctrl_c_puts_a_stop_frame_on_the_wire():
+    rig = Rig(RigConfig(load_scenario("default")))
+    await rig.start()
+    try:
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "tools.cli", "master", "--com1", rig.paths["com1"], "--com2",
+            rig.paths["com2"], "--goal", "3,1", cwd=ROOT, stderr=asyncio.subprocess.PIPE,
+            stdout=asyncio.subprocess.PIPE)
+        await asyncio.sleep(2.5)
+        moving = rig.board1.last_command
+        assert moving is not None and moving.pwm1 > 0  # driving toward the goal
+        t_sig = Clock.now()
+        proc.send_signal(signal.SIGINT)
+        await asyncio.wait_for(proc.wait(), 10)
+        last = rig.board1.last_command
+        assert last.pwm1 == 0 and last.pwm2 == 0 and not last.brake
+        assert rig.board1.last_command_t > t_sig  # the stop frame came after the signal
+        assert proc.returncode == 130
+    finally:
+        await rig.stop()
+
+
+@pytest.mark.realtime
+def test_swapped_ports_are_recognised():
+    with RigProcess() as rig:
+        p = _hil("master", "--com1", rig.info["com2"], "--com2", rig.info["com1"], "--goal",
+                 "1,1", timeout=30)
+    assert p.returncode == 1
+    assert "swapped" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--com1", "/dev/nope-1", "--com2", "/dev/nope-2", "--goal", "1,1"], "--com1"),
+    (["--com1", "/dev/null", "--com2", "/dev/null", "--goal", "1,x"], "two numbers"),
+    (["--com1", "/dev/null", "--com2", "/dev/null", "--goal", "1,1", "--telemetry",
+      "/proc/nope/t.csv"], "--telemetry"),
+])
+def test_master_bad_input_exit_2_before_anything_moves(args, words):
+    p = _hil("master", *args, timeout=30)
+    assert p.returncode == 2, p.stderr
+    assert words in p.stderr and len(p.stderr.strip().splitlines()) == 1
