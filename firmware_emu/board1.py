@@ -40,12 +40,16 @@ class Board1Stats:
 
 class Board1Core:
     def __init__(self, drive: DriveBackend, t_fw_s: float = 0.0005,
-                 watchdog_s: float = board1.WATCHDOG_S, watchdog_enabled: bool = True) -> None:
+                 watchdog_s: float = board1.WATCHDOG_S, watchdog_enabled: bool = True,
+                 accept_bad_checksum: bool = False) -> None:
         self.drive = drive
         self.t_fw = t_fw_s
         self.watchdog_s = watchdog_s
         self.watchdog_enabled = watchdog_enabled
-        self.deframer = board1.command_deframer()
+        # accept_bad_checksum: a deliberately broken receiver, for the conformance suite's
+        # negative controls only
+        self.deframer = (board1.command_deframer(check=lambda _raw: True)
+                         if accept_bad_checksum else board1.command_deframer())
         self.cerr = False
         self.wdt = False
         self.driving = False

@@ -40,6 +40,8 @@ class RigConfig:
     fault_log: IO[str] | None = None
     vision: bool = True
     watchdog: bool = True
+    pacing: bool = True  # negative control: False writes replies at once (breaks ICD 1)
+    accept_bad_checksum: bool = False  # negative control: board I answers bad frames
 
 
 class Rig:
@@ -77,7 +79,8 @@ class Rig:
             sc = sc.replace(**{"sensors.stereo.enabled": False})
         self.sim = Simulator(sc, seed=cfg.seed)
         backend = SimBackend(self.sim, self.t0)
-        self.board1 = Board1Core(backend, cfg.fw_latency_s[0], watchdog_enabled=cfg.watchdog)
+        self.board1 = Board1Core(backend, cfg.fw_latency_s[0], watchdog_enabled=cfg.watchdog,
+                                 accept_bad_checksum=cfg.accept_bad_checksum)
         self.board2 = Board2Core(backend, cfg.fw_latency_s[1])
         rng = np.random.default_rng(cfg.fault_seed)
         for name, core, override in (("com1", self.board1, cfg.board1_port),
@@ -95,7 +98,7 @@ class Rig:
                 tr = pty
                 self.paths[name] = pty.path
             self._transports.append(tr)
-            wire = WirePort(tr, cfg.baud, clock=self.clock)
+            wire = WirePort(tr, cfg.baud, paced=None if cfg.pacing else False, clock=self.clock)
             self._wires.append(wire)
             pf = cfg.faults.get(name)
             inj = None

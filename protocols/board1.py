@@ -24,10 +24,12 @@ while the robot drives forward.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import construct as cs
 
+from .checksum import frame_ok
 from .codec import FrameCodec
 from .framing import Deframer
 
@@ -98,6 +100,12 @@ class Command:
         return cls(pwm1=f["pwm1"], pwm2=f["pwm2"], **f["ctrl"])
 
     @classmethod
+    def decode_unchecked(cls, raw: bytes) -> Command:
+        """The fields whatever CHK says (only for a deliberately broken receiver)."""
+        f = COMMAND.parse_fields(raw, verify=False)
+        return cls(pwm1=f["pwm1"], pwm2=f["pwm2"], **f["ctrl"])
+
+    @classmethod
     def stop(cls, seq: int = 0) -> Command:
         return cls(seq=seq)
 
@@ -131,9 +139,12 @@ class Reply:
         return asdict(self)
 
 
-def command_deframer(gap_timeout_s: float | None = PARTIAL_TIMEOUT_S) -> Deframer:
-    """Board I's receiver: commands from the master (5 ms partial-frame rule)."""
-    return Deframer({COMMAND_SYNC: COMMAND_LEN}, Command.decode, gap_timeout_s)
+def command_deframer(gap_timeout_s: float | None = PARTIAL_TIMEOUT_S,
+                     check: Callable[[bytes], bool] = frame_ok) -> Deframer:
+    """Board I's receiver: commands from the master (5 ms partial-frame rule).  A ``check``
+    other than the ICD's exists only for the conformance suite's negative controls."""
+    decode = Command.decode if check is frame_ok else Command.decode_unchecked
+    return Deframer({COMMAND_SYNC: COMMAND_LEN}, decode, gap_timeout_s, check)
 
 
 def reply_deframer(gap_timeout_s: float | None = None) -> Deframer:

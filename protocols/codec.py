@@ -25,6 +25,7 @@ class FrameCodec:
         self.name = name
         self.plain = framed(body)
         self.compiled = self.plain.compile()
+        self.body = body.compile()
         self.length = length
         assert self.plain.sizeof() == length, (name, self.plain.sizeof(), length)
 
@@ -35,13 +36,14 @@ class FrameCodec:
         except (cs.ConstructError, TypeError, ValueError, KeyError) as e:
             raise LocalProtocolError(f"cannot build {self.name} from {fields!r}: {e}") from e
 
-    def parse_fields(self, raw: bytes, compiled: bool = True) -> dict[str, Any]:
+    def parse_fields(self, raw: bytes, compiled: bool = True,
+                     verify: bool = True) -> dict[str, Any]:
+        """Fields of a whole frame; ``verify=False`` parses the body and ignores CHK."""
         s = self.compiled if compiled else self.plain
         try:
-            c = s.parse(raw)
+            v = s.parse(raw).body.value if verify else self.body.parse(raw[:-1])
         except cs.ConstructError as e:
             raise RemoteProtocolError(f"bad {self.name} frame: {e}", data=bytes(raw)) from e
-        v = c.body.value
         return {k: _plain(val) for k, val in v.items() if not k.startswith("_")}
 
 

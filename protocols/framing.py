@@ -27,6 +27,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from .checksum import frame_ok
+from .errors import RemoteProtocolError
 from .events import ChecksumFailed, Event, FrameReceived, FrameTimedOut, StrayBytesDiscarded
 
 
@@ -38,12 +39,14 @@ class Deframer:
         lengths: Mapping[int, int],
         decode: Callable[[bytes], Any],
         gap_timeout_s: float | None = None,
+        check: Callable[[bytes], bool] = frame_ok,
     ) -> None:
         if not lengths or any(n < 2 for n in lengths.values()):
             raise ValueError("every frame needs a header and a check byte")
         self._lengths = dict(lengths)
         self._decode = decode
         self._gap = gap_timeout_s
+        self._check = check
         self._buf = bytearray()
         self._need = 0
         self._last_t = 0.0
@@ -120,8 +123,9 @@ class Deframer:
                 continue
             raw = bytes(self._buf)
             self._buf.clear()
-            if frame_ok(raw):
-                out.append(FrameReceived(self._decode(raw), raw, t))
+            frame = self._try_decode(raw) if self._check(raw) else None
+            if frame is not None:
+                out.append(FrameReceived(frame, raw, t))
             else:
                 out.append(ChecksumFailed(raw, t))
                 work[:0] = raw[1:]
@@ -133,11 +137,22 @@ class Deframer:
         i = 1
         while i < len(raw):
             n = self._lengths.get(raw[i])
-            if n is not None and i + n <= len(raw) and frame_ok(raw[i:i + n]):
-                out.append(FrameReceived(self._decode(raw[i:i + n]), raw[i:i + n], t))
-                i += n
+            cand = raw[i:i + n] if n is not None else b""
+            frame = (self._try_decode(cand) if n is not None and i + n <= len(raw)
+                     and self._check(cand) else None)
+            if frame is not None:
+                out.append(FrameReceived(frame, cand, t))
+                i += n  # type: ignore[operator]
             else:
                 i += 1
+
+    def _try_decode(self, raw: bytes) -> Any:
+        """The decoded frame, or None when the codec refuses it (counted as a bad frame):
+        whatever the check rule, the deframer never raises."""
+        try:
+            return self._decode(raw)
+        except RemoteProtocolError:
+            return None
 
     def _flush_stray(self, out: list[Event]) -> None:
         if self._stray:

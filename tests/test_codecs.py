@@ -252,3 +252,15 @@ def test_unwrap16():
     assert board1.unwrap16(65530, 4) == 10
     assert board1.unwrap16(4, 65530) == -10
     assert board1.unwrap16(100, 100) == 0
+
+
+@given(data=st.binary(max_size=300))
+@settings(max_examples=200)
+def test_deframer_never_raises_even_with_a_broken_check_rule(data):
+    """A codec that refuses a frame (its own Checksum) becomes a ChecksumFailed event."""
+    from protocols.framing import Deframer
+    d = Deframer({0xA5: 5}, board1.Command.decode, 0.005, check=lambda _raw: True)
+    for e in d.feed(data, 0.0) + d.reset():
+        assert isinstance(e, FrameReceived | ChecksumFailed | FrameTimedOut | StrayBytesDiscarded)
+    ev = board1.command_deframer(check=lambda _raw: True).feed(b"\xa5\x31\x80\x80\x00", 0.0)
+    assert [type(e) for e in ev] == [FrameReceived]  # the broken receiver takes a bad CHK

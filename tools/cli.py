@@ -14,7 +14,8 @@ from collections.abc import Sequence
 
 from protocols.errors import ConfigError, HilError, LinkError
 
-SUBCOMMANDS = ["tools.cmd_bench", "tools.cmd_rig", "tools.cmd_master", "tools.cmd_run"]
+SUBCOMMANDS = ["tools.cmd_bench", "tools.cmd_rig", "tools.cmd_master", "tools.cmd_run",
+               "tools.cmd_conform"]
 
 
 class UsageError(Exception):

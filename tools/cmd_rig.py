@@ -55,7 +55,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--board1-port", metavar="PORT", help="serve board I on this tty or URL")
     p.add_argument("--board2-port", metavar="PORT", help="serve board II on this tty or URL")
     p.add_argument("--no-vision", action="store_true", help="do not serve the vision source")
+    # negative controls for the conformance suite: rigs that break the contract on purpose
     p.add_argument("--no-watchdog", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--no-pacing", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--accept-bad-checksum", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--duration", type=nonneg_float, default=0.0,
                    help="stop after this many seconds (default: until SIGINT/SIGTERM)")
     p.set_defaults(func=main)
@@ -96,7 +99,8 @@ def main(args: argparse.Namespace) -> int:
             raise ConfigError(f"--truth {args.truth}: {e.strerror}") from None
     cfg = rig_config(args, truth_path=args.truth, board1_port=args.board1_port,
                      board2_port=args.board2_port, vision=not args.no_vision,
-                     watchdog=not args.no_watchdog)
+                     watchdog=not args.no_watchdog, pacing=not args.no_pacing,
+                     accept_bad_checksum=args.accept_bad_checksum)
     try_realtime_priority()
     return run(lambda: serve(cfg, args.links, args.duration))
 

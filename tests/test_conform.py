@@ -1,0 +1,94 @@
+"""hil conform: passes on our rigs at 9600 and 19200 baud, and fails exactly the right clauses
+on rigs that break the contract on purpose (negative controls)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from tools.conform import CLAUSES, junit_xml, run_suite
+from tools.rigproc import RigChild
+
+from .rigproc import ROOT
+
+pytestmark = pytest.mark.realtime
+ALL = {c.id for c in CLAUSES}
+
+
+def _suite(*rig_args: str, baud: int = 9600, expect: set[str] | frozenset = frozenset()):
+    """Run the suite on a fresh rig; once more if the failures were not ``expect`` (the
+    timing clauses run on a noisy shared host).  Returns the failed ids and the outcomes."""
+    for _attempt in range(2):
+        with RigChild("--no-vision", "--baud", str(baud), *rig_args) as rig:
+            out = run_suite(rig.info["com1"], rig.info["com2"], baud, simulator=True)
+        failed = {o.id for o in out if o.status == "fail"}
+        if failed == set(expect):
+            break
+    return failed, out
+
+
+@pytest.mark.parametrize("baud", [9600, 19200])
+def test_our_rig_conforms(baud, tmp_path):
+    failed, out = _suite(baud=baud)
+    assert not failed, [o for o in out if o.status == "fail"]
+    assert {o.id for o in out} == ALL and all(o.status == "pass" for o in out)
+    junit = tmp_path / "c.xml"
+    junit_xml(out, str(junit))
+    root = ET.parse(junit).getroot()
+    assert root.get("tests") == str(len(ALL)) and root.get("failures") == "0"
+
+
+# pacing off: bytes before their wire time, replies before their requests could have
+# completed (a negative turnaround), exchanges faster than the wire
+TIMING = {"ICD1.timing.never-early", "ICD1.timing.byte-spacing", "ICD1.timing.exchange-board1",
+          "ICD1.timing.exchange-board2", "ICD1.full-duplex", "ICD1.timing.turnaround"}
+
+
+@pytest.mark.parametrize("rig_args,expected", [
+    (("--no-pacing",), TIMING),
+    (("--fw-latency-ms", "3"), {"ICD1.timing.turnaround", "ICD1.timing.exchange-board1",
+                                "ICD1.timing.exchange-board2"}),
+    (("--no-watchdog",), {"ICD2.watchdog"}),
+    (("--accept-bad-checksum",), {"ICD2.bad-checksum", "ICD2.resync"}),
+])
+def test_negative_controls_fail_exactly_the_right_clauses(rig_args, expected):
+    failed, out = _suite(*rig_args, expect=expected)
+    assert failed == expected, [(o.id, o.figure, o.detail) for o in out if o.status == "fail"]
+    for o in out:
+        if o.id in expected:
+            assert o.id.split(".")[0] in ("ICD1", "ICD2", "ICD3")  # names its ICD section
+
+
+def test_ports_that_do_not_answer_fail_fast_per_clause():
+    fds = [os.openpty() for _ in range(2)]
+    try:
+        paths = [os.ttyname(s) for _, s in fds]
+        t0 = time.monotonic()
+        out = run_suite(paths[0], paths[1], 9600, simulator=False)
+        took = time.monotonic() - t0
+    finally:
+        for m, s in fds:
+            os.close(m)
+            os.close(s)
+    assert took < 20
+    ran = [o for o in out if o.status != "skip"]
+    assert ran and all(o.status == "fail" and "no reply on COM" in o.detail for o in ran)
+    skipped = [o for o in out if o.status == "skip"]
+    assert skipped and all("simulator" in o.detail for o in skipped)
+
+
+def test_conform_cli_usage_and_report():
+    p = subprocess.run([sys.executable, "-m", "tools.cli", "conform", "--com1", "/dev/null"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert p.returncode == 2 and "both --com1 and --com2" in p.stderr
+    p = subprocess.run([sys.executable, "-m", "tools.cli", "conform", "--only", "ICD3"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stdout + p.stderr
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith(("PASS", "FAIL", "SKIP"))]
+    assert len(lines) == 4 and all("ICD3." in ln and "measured" in ln for ln in lines)
+    assert p.stdout.strip().endswith("4 passed, 0 failed, 0 skipped")
