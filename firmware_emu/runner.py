@@ -61,6 +61,7 @@ class BoardRunner:
                     self._wake_fut.set_result(None)
         finally:
             timer.cancel()
+            self.wire.stop()
 
     async def _timers(self) -> None:
         loop = asyncio.get_running_loop()

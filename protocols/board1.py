@@ -95,14 +95,9 @@ class Command:
         )
 
     @classmethod
-    def decode(cls, raw: bytes) -> Command:
-        f = COMMAND.parse_fields(raw)
-        return cls(pwm1=f["pwm1"], pwm2=f["pwm2"], **f["ctrl"])
-
-    @classmethod
-    def decode_unchecked(cls, raw: bytes) -> Command:
-        """The fields whatever CHK says (only for a deliberately broken receiver)."""
-        f = COMMAND.parse_fields(raw, verify=False)
+    def decode(cls, raw: bytes, verify: bool = True) -> Command:
+        """``verify=False``: the caller has checked CHK already (the deframers do)."""
+        f = COMMAND.parse_fields(raw, verify=verify)
         return cls(pwm1=f["pwm1"], pwm2=f["pwm2"], **f["ctrl"])
 
     @classmethod
@@ -131,8 +126,8 @@ class Reply:
         )
 
     @classmethod
-    def decode(cls, raw: bytes) -> Reply:
-        f = REPLY.parse_fields(raw)
+    def decode(cls, raw: bytes, verify: bool = True) -> Reply:
+        f = REPLY.parse_fields(raw, verify=verify)
         return cls(enc1=f["enc1"], enc2=f["enc2"], **f["stat"])
 
     def fields(self) -> dict[str, int]:
@@ -143,13 +138,17 @@ def command_deframer(gap_timeout_s: float | None = PARTIAL_TIMEOUT_S,
                      check: Callable[[bytes], bool] = frame_ok) -> Deframer:
     """Board I's receiver: commands from the master (5 ms partial-frame rule).  A ``check``
     other than the ICD's exists only for the conformance suite's negative controls."""
-    decode = Command.decode if check is frame_ok else Command.decode_unchecked
-    return Deframer({COMMAND_SYNC: COMMAND_LEN}, decode, gap_timeout_s, check)
+    # the deframer has applied ``check`` already: decode the body without verifying again
+    return Deframer({COMMAND_SYNC: COMMAND_LEN}, _decode_checked(Command), gap_timeout_s, check)
 
 
 def reply_deframer(gap_timeout_s: float | None = None) -> Deframer:
     """The master's receiver on COM1: replies from board I."""
-    return Deframer({REPLY_SYNC: REPLY_LEN}, Reply.decode, gap_timeout_s)
+    return Deframer({REPLY_SYNC: REPLY_LEN}, _decode_checked(Reply), gap_timeout_s)
+
+
+def _decode_checked(cls):  # noqa: ANN001, ANN202
+    return lambda raw: cls.decode(raw, verify=False)
 
 
 def unwrap16(prev: int, now: int) -> int:

@@ -100,9 +100,10 @@ class Reply:
         return codec.build_fields(f)
 
     @classmethod
-    def decode(cls, raw: bytes) -> Reply:
+    def decode(cls, raw: bytes, verify: bool = True) -> Reply:
+        """``verify=False``: the caller has checked CHK already (the deframer does)."""
         codec = CODECS[raw[0]]
-        f = codec.parse_fields(raw)
+        f = codec.parse_fields(raw, verify=verify)
         stat = f.pop("stat", {})
         kind = codec.name.removeprefix("board2_")
         return cls(kind=kind, **f, **stat)
@@ -116,7 +117,7 @@ class Reply:
 
 def reply_deframer(gap_timeout_s: float | None = None) -> Deframer:
     """The master's receiver on COM2."""
-    return Deframer(REPLY_LENGTHS, Reply.decode, gap_timeout_s)
+    return Deframer(REPLY_LENGTHS, lambda raw: Reply.decode(raw, verify=False), gap_timeout_s)
 
 
 def heading_to_hdg(theta_rad: float) -> int:

@@ -268,8 +268,10 @@ class Simulator:
                                                       float(ys[i]), self.world.names[who[i]]))
             self._in_contact = bool(contact[-1])
         # truth log
-        for i in np.nonzero(steps % self.log_every == 0)[0]:
-            self.truth.append((float(steps[i] * dt), float(xs[i]), float(ys[i]), float(ths[i])))
+        idx = np.nonzero(steps % self.log_every == 0)[0]
+        if len(idx):
+            self.truth.extend(zip((steps[idx] * dt).tolist(), xs[idx].tolist(),
+                                  ys[idx].tolist(), ths[idx].tolist(), strict=True))
         # commit the state
         self.x, self.y, self.th = float(xs[-1]), float(ys[-1]), float(ths[-1])
         self.w = w[:, -1].copy()

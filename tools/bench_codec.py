@@ -39,6 +39,10 @@ def measure(number: int) -> dict[str, dict[str, dict[str, float]]]:
                                   number=number, repeat=3)) / number * 1e6
             res[form]["build"][codec.name] = round(b, 2)
             res[form]["parse"][codec.name] = round(p, 2)
+        # the decoders' form: CHK already checked by the deframer, compiled body only
+        p = min(timeit.repeat(lambda k=codec, r=raw: k.parse_fields(r, True, verify=False),
+                              number=number, repeat=3)) / number * 1e6
+        res.setdefault("decoder", {"parse": {}})["parse"][codec.name] = round(p, 2)
     return res
 
 
@@ -49,14 +53,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     res = measure(args.number)
     if args.json:
-        emit_json({"form": "compiled", "build_us": res["compiled"]["build"],
-                   "parse_us": res["compiled"]["parse"], "plain_build_us": res["plain"]["build"],
+        emit_json({"form": "compiled (parse: the deframers' body-only parse)",
+                   "build_us": res["compiled"]["build"], "parse_us": res["decoder"]["parse"],
+                   "compiled_full_parse_us": res["compiled"]["parse"],
+                   "plain_build_us": res["plain"]["build"],
                    "plain_parse_us": res["plain"]["parse"]})
         return 0
     rows = [[name, res["plain"]["build"][name], res["compiled"]["build"][name],
-             res["plain"]["parse"][name], res["compiled"]["parse"][name]]
-            for name in res["plain"]["build"]]
-    print("construct codecs, microseconds per frame (best of 3); the code uses the compiled form")
-    table(["frame", "build plain", "build compiled", "parse plain", "parse compiled"], rows)
-    print("target: under 20 us per frame for the compiled form")
+             res["plain"]["parse"][name], res["compiled"]["parse"][name],
+             res["decoder"]["parse"][name]] for name in res["plain"]["build"]]
+    print("construct codecs, microseconds per frame (best of 3)")
+    table(["frame", "build plain", "build compiled", "parse plain", "parse compiled",
+           "parse, decoders"], rows)
+    print("the code builds with the compiled declaration (CHK included) and its deframers, "
+          "having checked CHK by the ICD rule, parse the compiled body only; target < 20 us")
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import select
 import statistics
 import sys
 import termios
@@ -24,7 +25,10 @@ def _open(path: str) -> int:
     return fd
 
 
-def poll(com1: str, com2: str, seconds: float, progress: bool) -> dict[str, list[float]]:
+def poll(com1: str, com2: str, seconds: float, progress: bool, busy: bool = True
+         ) -> dict[str, list[float]]:
+    """``busy``: spin on non-blocking reads (precise stamps, but the spinning reader contends
+    for the tty with the rig's writes); otherwise wait in select() like a real master."""
     f1, f2 = _open(com1), _open(com2)
     out: dict[str, list[float]] = {"ex1": [], "ex2": [], "spacing": [], "turn1": [],
                                    "turn2": []}
@@ -41,6 +45,8 @@ def poll(com1: str, com2: str, seconds: float, progress: bool) -> dict[str, list
         got = {f1: [], f2: []}
         want = {f1: 7, f2: 9}
         while time.monotonic() < t_req + 0.02 and any(len(got[f]) < want[f] for f in got):
+            if not busy:
+                select.select([f for f in got if len(got[f]) < want[f]], [], [], 0.02)
             for fd in (f1, f2):
                 if len(got[fd]) < want[fd]:
                     try:

@@ -102,9 +102,14 @@ class WirePort:
                 self._heap.clear()
                 return
 
-    def close(self) -> None:
+    def stop(self) -> None:
+        """Stop the transmit task (pending bytes are dropped); the transport stays open."""
         if self._writer is not None:
             self._writer.cancel()
+            self._writer = None
+
+    def close(self) -> None:
+        self.stop()
         self.transport.close()
 
 
