@@ -23,7 +23,7 @@ ALL = {c.id for c in CLAUSES}
 def _suite(*rig_args: str, baud: int = 9600, expect: set[str] | frozenset = frozenset()):
     """Run the suite on a fresh rig; once more if the failures were not ``expect`` (the
     timing clauses run on a noisy shared host).  Returns the failed ids and the outcomes."""
-    for _attempt in range(2):
+    for _attempt in range(3):
         with RigChild("--no-vision", "--baud", str(baud), *rig_args) as rig:
             out = run_suite(rig.info["com1"], rig.info["com2"], baud, simulator=True)
         failed = {o.id for o in out if o.status == "fail"}

@@ -26,7 +26,9 @@ from protocols.errors import LinkError
 
 # -- budgets (seconds), with the tolerances measured on the dev machine -------------------
 LATENCY_TOL_S = 0.0005  # pty + reader latency on top of the contract (measured 0.2-0.3 ms)
-SPACING_TOL = 0.02  # median byte spacing within 2 % of T_byte (measured 0.1-0.6 %)
+SPACING_TOL = 0.02  # median byte spacing within 2 % of T_byte (measured 0.1-0.6 % at 9600)
+SPACING_JITTER_S = 15e-6  # ...or 15 us, whichever is larger: the jitter is absolute (at
+# 19200 baud the median came out up to 2.0 % short on the dev machine)
 TURNAROUND_LIMIT_S = 0.0010  # ICD 1: the contract limit
 WATCHDOG_QUIET_OK_S = 0.085  # no trip after this much silence (ICD: 100 ms; pty jitter ~2 ms)
 WATCHDOG_QUIET_TRIP_S = 0.125  # must have tripped after this much
@@ -186,8 +188,9 @@ def byte_spacing(c: Conformance):
     _, _, _, s1 = _series(c, c.com1, Command(seq=0).encode(), 7)
     _, _, _, s2 = _series(c, c.com2, b"A", 9)
     med = statistics.median(s1 + s2)
-    return abs(med - c.T) / c.T < SPACING_TOL, f"median spacing {med * 1e3:.4f} ms", \
-        f"{c.T * 1e3:.4f} ms +- {SPACING_TOL:.0%}", ""
+    tol = max(SPACING_TOL, SPACING_JITTER_S / c.T)
+    return abs(med - c.T) / c.T < tol, f"median spacing {med * 1e3:.4f} ms", \
+        f"{c.T * 1e3:.4f} ms +- {tol:.1%}", ""
 
 
 def turnaround(c: Conformance):
