@@ -144,6 +144,16 @@ def test_flagged_measurements_are_not_fed_in():
     assert r.final_error("ekf") > 0.05
 
 
+def test_garbage_on_both_ports_is_counted_and_survived():
+    from firmware_emu.faults import parse_fault_specs
+    faults = parse_fault_specs(["com1:garbage=0.2", "com2:garbage=0.2", "com1:split=0.2",
+                                "com2:delay=0.05@25"])
+    r = run_virtual(load_scenario("default"), faults=faults)
+    assert r.result.goal_reached and not r.collisions
+    assert r.result.com1["stray_bytes"] > 0 and r.result.com2["stray_bytes"] > 0
+    assert r.result.com2["timeouts"] > 0  # a 25 ms delay misses the 20 ms deadline
+
+
 def test_frozen_board_link_down_then_recovers():
     from firmware_emu.faults import parse_fault_specs
     logs: list[str] = []

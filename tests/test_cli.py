@@ -1,0 +1,72 @@
+"""The command line as a user meets it: one-line errors, exit status 2, no tracebacks."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import termios
+import time
+import tty
+
+import pytest
+
+from .rigproc import ROOT, RigProcess
+
+
+def hil(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "tools.cli", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("args,words", [
+    (["bogus"], "invalid choice: 'bogus'"),
+    (["bench", "codec", "--number", "x"], "invalid int value"),
+    (["rig", "--baud", "-5"], "not a positive integer"),
+    (["master", "--com1", "a"], "required"),
+    (["run", "--scenario", "nope"], "unknown scenario"),
+    ([], "required"),
+])
+def test_usage_errors(args, words):
+    p = hil(*args)
+    assert p.returncode == 2 and words in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+
+
+def test_help_lists_the_subcommands():
+    p = hil("--help")
+    assert p.returncode == 0
+    for sub in ("run", "rig", "master", "bench", "conform"):
+        assert sub in p.stdout
+
+
+def test_bench_codec_json_keys():
+    p = hil("bench", "codec", "--json", "--number", "50")
+    d = json.loads(p.stdout)
+    assert set(d["build_us"]) == set(d["parse_us"]) and "board1_command" in d["build_us"]
+    assert all(v > 0 for v in d["parse_us"].values())
+
+
+@pytest.mark.realtime
+def test_rig_serves_a_board_on_an_existing_tty():
+    """--board1-port: the emulator is the board on a port somebody else made (here the slave
+    end of a pty pair; a real /dev/ttyS1 cabled to a PC104 works the same)."""
+    master_fd, slave_fd = os.openpty()
+    tty.setraw(master_fd, termios.TCSANOW)
+    slave = os.ttyname(slave_fd)
+    try:
+        with RigProcess("--board1-port", slave) as rig:
+            assert rig.info["com1"] == slave
+            os.write(master_fd, bytes.fromhex("a5 f8 00 00 63"))
+            deadline, got = time.monotonic() + 1.0, b""
+            os.set_blocking(master_fd, False)
+            while len(got) < 7 and time.monotonic() < deadline:
+                try:
+                    got += os.read(master_fd, 64)
+                except BlockingIOError:
+                    time.sleep(0.001)
+            assert got.hex(" ") == "5a f0 00 00 00 00 b6"
+    finally:
+        os.close(master_fd)
+        os.close(slave_fd)
