@@ -1,0 +1,214 @@
+"""The sonar platform's CAN nodes (ICD section 6), sans-I/O, backed by the simulator.
+
+Each node takes frames with their times (``on_frame``) and says when it next
+has to send (``next_deadline`` / ``handle_timer``); every periodic frame is
+on an absolute schedule t0 + k * period.  A frame with a wrong DLC or an
+unknown id is counted and ignored.
+
+* drive (0x02): DRIVE_CMD -> wheel surface speeds (servo amplifiers); no
+  DRIVE_CMD for 100 ms stops the wheels and sets status bit 0 until the next
+  one; DRIVE_FB every 20 ms with free-running int16 counts (2048 per rev).
+* navigation (0x03): its own dead reckoning from the 2048-count encoders and
+  the fibre gyro: NAV_POSE and NAV_RATE every 20 ms.
+* sonar DSP (0x04): the eight sonars, SONAR_A and SONAR_B every 100 ms.
+* every node: HEARTBEAT 0x700 + node every 500 ms, state operational.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from protocols import can as cdb
+from sim import Simulator
+
+Out = list[tuple[int, bytes]]
+
+
+def _i16(v: int) -> int:
+    v &= 0xFFFF
+    return v - 0x10000 if v >= 0x8000 else v
+
+
+@dataclass
+class NodeStats:
+    frames_in: int = 0
+    frames_out: int = 0
+    wrong_dlc: int = 0
+    unknown_id: int = 0
+    events: list[tuple[float, str]] = field(default_factory=list)
+
+
+class Node:
+    name = "?"
+    node_id = 0
+
+    def __init__(self, sim: Simulator, t0: float) -> None:
+        self.sim = sim
+        self.t0 = t0
+        self.stats = NodeStats()
+        self._sched: dict[str, tuple[float, int]] = {}  # message -> (period, next k)
+        self.add_periodic(cdb.heartbeat_name(self.name), cdb.PERIOD_S["HEARTBEAT"])
+        self.sent_log: list[tuple[float, str]] = []
+
+    def add_periodic(self, msg: str, period: float) -> None:
+        self._sched[msg] = (period, 0)
+
+    def _at(self, t: float) -> None:
+        self.sim.advance_to(max(0.0, t - self.t0))
+
+    def next_deadline(self) -> float | None:
+        return min(self.t0 + k * p for p, k in self._sched.values())
+
+    def handle_timer(self, now: float) -> Out:
+        out: Out = []
+        for msg, (p, k) in sorted(self._sched.items()):
+            t = self.t0 + k * p
+            if t <= now + 1e-12:
+                self._at(t)
+                fields = self.fields(msg, t)
+                out.append(cdb.encode(msg, fields))
+                self.sent_log.append((t, msg))
+                self._sched[msg] = (p, k + 1)
+        self.stats.frames_out += len(out)
+        return out
+
+    def on_frame(self, t: float, fid: int, data: bytes) -> Out:
+        self.stats.frames_in += 1
+        try:
+            name, fields = cdb.decode(fid, data)
+        except cdb.WrongDlc:
+            self.stats.wrong_dlc += 1
+            return []
+        except cdb.UnknownId:
+            self.stats.unknown_id += 1
+            return []
+        return self.received(t, name, fields)
+
+    def received(self, t: float, name: str, fields: dict) -> Out:
+        return []
+
+    def fields(self, msg: str, t: float) -> dict:
+        if msg.startswith("HEARTBEAT_"):
+            return {"state": cdb.STATE_OPERATIONAL}
+        raise KeyError(msg)
+
+
+class DriveNode(Node):
+    name = "DRIVE"
+    node_id = cdb.NODES["DRIVE"]
+
+    def __init__(self, sim: Simulator, t0: float, watchdog: bool = True) -> None:
+        super().__init__(sim, t0)
+        self.add_periodic("DRIVE_FB", cdb.PERIOD_S["DRIVE_FB"])
+        self.watchdog = watchdog
+        self.last_cmd_t: float | None = None
+        self.watchdog_stop = False
+        self.seq = 0
+        self.counter = 0
+        self.enabled = False
+
+    def next_deadline(self) -> float | None:
+        d = super().next_deadline()
+        if self.watchdog and self.last_cmd_t is not None and not self.watchdog_stop:
+            d = min(d, self.last_cmd_t + cdb.DRIVE_WATCHDOG_S)  # type: ignore[type-var]
+        return d
+
+    def handle_timer(self, now: float) -> Out:
+        if (self.watchdog and self.last_cmd_t is not None and not self.watchdog_stop
+                and now >= self.last_cmd_t + cdb.DRIVE_WATCHDOG_S):
+            t = self.last_cmd_t + cdb.DRIVE_WATCHDOG_S
+            self._at(t)
+            self.sim.set_wheel_speeds(t - self.t0, 0.0, 0.0)
+            self.watchdog_stop = True
+            self.stats.events.append((t, "watchdog"))
+        return super().handle_timer(now)
+
+    def received(self, t: float, name: str, f: dict) -> Out:
+        if name != "DRIVE_CMD":
+            return []
+        self._at(t)
+        self.last_cmd_t = t
+        self.watchdog_stop = False
+        self.seq = int(f["seq"])
+        self.enabled = bool(f["enable"])
+        left, right = (f["left_speed"] / 1000.0, f["right_speed"] / 1000.0) if self.enabled \
+            else (0.0, 0.0)
+        self.sim.set_wheel_speeds(t - self.t0, left, right)
+        return []
+
+    def fields(self, msg: str, t: float) -> dict:
+        if msg == "DRIVE_FB":
+            left, right = self.sim.encoder_counts(cdb.COUNTS_PER_REV)
+            self.counter = (self.counter + 1) & 0xFF
+            return {"left_count": _i16(int(left)), "right_count": _i16(int(right)),
+                    "seq_echo": self.seq, "status": int(self.watchdog_stop),
+                    "counter": self.counter}
+        return super().fields(msg, t)
+
+
+class NavNode(Node):
+    """Dead reckoning on the module itself: encoder distance, gyro heading."""
+
+    name = "NAV"
+    node_id = cdb.NODES["NAV"]
+
+    def __init__(self, sim: Simulator, t0: float) -> None:
+        super().__init__(sim, t0)
+        self.add_periodic("NAV_POSE", cdb.PERIOD_S["NAV_POSE"])
+        self.add_periodic("NAV_RATE", cdb.PERIOD_S["NAV_RATE"])
+        x0, y0, th0 = sim.scenario.start
+        self.x, self.y, self.theta = x0, y0, th0
+        self._last_counts: tuple[int, int] | None = None
+        self._last_t: float | None = None
+        self.speed = 0.0
+        self.counter = 0
+        self.per_count = math.pi * sim.cfg["wheel_diameter_m"] / cdb.COUNTS_PER_REV
+
+    def _integrate(self, t: float) -> None:
+        if self._last_t is not None and t <= self._last_t:
+            return
+        counts = self.sim.encoder_counts(cdb.COUNTS_PER_REV)
+        rate = self.sim.read.gyro_rad_s
+        if self._last_counts is not None and self._last_t is not None:
+            dt = t - self._last_t
+            d = ((counts[0] - self._last_counts[0]) + (counts[1] - self._last_counts[1])) \
+                * self.per_count / 2
+            mid = self.theta + rate * dt / 2
+            self.x += d * math.cos(mid)
+            self.y += d * math.sin(mid)
+            self.theta = math.atan2(math.sin(self.theta + rate * dt),
+                                    math.cos(self.theta + rate * dt))
+            self.speed = d / dt if dt > 0 else 0.0
+        self._last_counts = (int(counts[0]), int(counts[1]))
+        self._last_t = t
+
+    def fields(self, msg: str, t: float) -> dict:
+        if msg == "NAV_POSE":
+            self._integrate(t)
+            self.counter = (self.counter + 1) & 0xFF
+            clamp = lambda v: max(-32768, min(32767, round(v * 1000)))  # noqa: E731
+            return {"x": clamp(self.x), "y": clamp(self.y), "theta": round(self.theta, 4),
+                    "counter": self.counter, "status": int(self.sim.read.gyro_fault)}
+        if msg == "NAV_RATE":
+            self._integrate(t)
+            return {"yaw_rate": max(-3.2768, min(3.2767, round(self.sim.read.gyro_rad_s, 4))),
+                    "speed": max(-32768, min(32767, round(self.speed * 1000)))}
+        return super().fields(msg, t)
+
+
+class SonarNode(Node):
+    name = "SONAR"
+    node_id = cdb.NODES["SONAR"]
+
+    def __init__(self, sim: Simulator, t0: float) -> None:
+        super().__init__(sim, t0)
+        self.add_periodic("SONAR_A", cdb.PERIOD_S["SONAR_A"])
+        self.add_periodic("SONAR_B", cdb.PERIOD_S["SONAR_B"])
+
+    def fields(self, msg: str, t: float) -> dict:
+        if msg in ("SONAR_A", "SONAR_B"):
+            r = self.sim.read.sonar
+            base = 0 if msg == "SONAR_A" else 4
+            return {f"range_{base + i + 1}": int(round(r[base + i] * 1000)) for i in range(4)}
+        return super().fields(msg, t)

@@ -1,0 +1,136 @@
+"""The CAN rig: the simulator and the drive, navigation and sonar nodes on one bus.
+
+``bus="memory"`` runs in process (virtual time, tests); any python-can
+interface name (``virtual``, ``socketcan``, ...) puts each node on its own
+python-can ``Bus`` on ``channel``.  ``log`` writes every frame with python-can's
+own writers: ``.log`` candump format, ``.asc`` Vector ASC.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from protocols.link import Clock
+from protocols.link.canbus import CanPort, MemoryCanBus, PythonCanPort
+from sim import Scenario, Simulator
+
+from .can_nodes import DriveNode, NavNode, Node, SonarNode
+
+
+class CanNodeRunner:
+    def __init__(self, node: Node, port: CanPort, clock: Clock | None = None) -> None:
+        self.node = node
+        self.port = port
+        self.clock = clock or Clock()
+        self._wake: asyncio.Future[None] | None = None
+
+    async def run(self) -> None:
+        timers = asyncio.ensure_future(self._timers())
+        try:
+            while True:
+                t, fid, data = await self.port.recv()
+                for out in self.node.on_frame(t, fid, data):
+                    self.port.send(*out)
+                if self._wake is not None and not self._wake.done():
+                    self._wake.set_result(None)
+        finally:
+            timers.cancel()
+
+    async def _timers(self) -> None:
+        loop = asyncio.get_running_loop()
+        while True:
+            dl = self.node.next_deadline()
+            fut = self._wake = loop.create_future()
+            if dl is not None and loop.time() < dl:
+                h = loop.call_at(dl, lambda f=fut: f.done() or f.set_result(None))
+                try:
+                    await fut
+                finally:
+                    h.cancel()
+                continue
+            if dl is None:
+                await fut
+                continue
+            for out in self.node.handle_timer(dl):
+                self.port.send(*out)
+
+
+@dataclass
+class CanRigConfig:
+    scenario: Scenario
+    seed: int | None = None
+    bus: str = "memory"  # memory | a python-can interface name
+    channel: str = "hil"
+    log: str | None = None
+    watchdog: bool = True
+
+
+def open_writer(path: str) -> Any:
+    if path.endswith(".asc"):
+        return can.ASCWriter(path)
+    if path.endswith(".log"):
+        return can.CanutilsLogWriter(path)
+    raise ValueError(f"bus log {path}: use .log (candump) or .asc (Vector ASC)")
+
+
+class CanRig:
+    def __init__(self, cfg: CanRigConfig) -> None:
+        self.cfg = cfg
+        self.clock = Clock()
+        self.sim: Simulator | None = None
+        self.nodes: dict[str, Node] = {}
+        self.memory: MemoryCanBus | None = None
+        self._ports: list[CanPort] = []
+        self._tasks: list[asyncio.Task] = []
+        self._writer: Any = None
+        self._notifier: can.Notifier | None = None
+        self._log_bus: can.BusABC | None = None
+
+    def port(self, name: str) -> CanPort:
+        """A port on the rig's bus for somebody else (the master, a test)."""
+        if self.memory is not None:
+            p: CanPort = self.memory.port(name)
+        else:
+            p = PythonCanPort(can.Bus(interface=self.cfg.bus, channel=self.cfg.channel,
+                                      receive_own_messages=False), name)
+        self._ports.append(p)
+        return p
+
+    async def start(self) -> None:
+        cfg = self.cfg
+        self.t0 = self.clock.now()
+        self.sim = Simulator(cfg.scenario, seed=cfg.seed)
+        if cfg.bus == "memory":
+            self.memory = MemoryCanBus()
+        if cfg.log:
+            self._writer = open_writer(cfg.log)
+            if self.memory is not None:
+                self.memory.loggers.append(self._writer)
+            else:
+                self._log_bus = can.Bus(interface=cfg.bus, channel=cfg.channel)
+                self._notifier = can.Notifier(self._log_bus, [self._writer])
+        for node in (DriveNode(self.sim, self.t0, watchdog=cfg.watchdog),
+                     NavNode(self.sim, self.t0), SonarNode(self.sim, self.t0)):
+            self.nodes[node.name] = node
+            runner = CanNodeRunner(node, self.port(node.name), self.clock)
+            self._tasks.append(asyncio.ensure_future(runner.run()))
+
+    async def stop(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        for p in self._ports:
+            p.close()
+        if self._notifier is not None:
+            self._notifier.stop()
+        if self._log_bus is not None:
+            self._log_bus.shutdown()
+        if self._writer is not None:
+            self._writer.stop()

@@ -1,0 +1,113 @@
+"""CAN transports: an in-process bus (virtual time and tests) and any python-can bus.
+
+A port carries (time, arbitration id, data) and holds no protocol logic.
+``MemoryCanBus`` delivers a frame to every other port at the sender's loop
+time; ``PythonCanPort`` bridges a python-can ``Bus`` (``virtual``,
+``socketcan``, ``remote``, ...) into asyncio through a reader thread.  Either
+can feed a python-can writer (``can.CanutilsLogWriter`` for candump,
+``can.ASCWriter``) so that every frame on the bus is logged.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+from typing import Any
+
+import can
+
+Frame = tuple[float, int, bytes]
+
+
+class CanPort:
+    name = "?"
+
+    def __init__(self) -> None:
+        self._queue: asyncio.Queue[Frame] = asyncio.Queue()
+        self.sent = 0
+
+    async def recv(self) -> Frame:
+        return await self._queue.get()
+
+    def send(self, arbitration_id: int, data: bytes) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        return None
+
+
+class MemoryCanBus:
+    """Every frame sent on one port reaches every other port (and the loggers)."""
+
+    def __init__(self) -> None:
+        self.ports: list[MemoryCanPort] = []
+        self.loggers: list[Any] = []
+
+    def port(self, name: str) -> MemoryCanPort:
+        p = MemoryCanPort(self, name)
+        self.ports.append(p)
+        return p
+
+    def deliver(self, src: MemoryCanPort, fid: int, data: bytes) -> None:
+        t = asyncio.get_running_loop().time()
+        for p in self.ports:
+            if p is not src and not p.closed:
+                p._queue.put_nowait((t, fid, data))
+        if self.loggers:
+            msg = can.Message(timestamp=t, arbitration_id=fid, data=data, is_extended_id=False,
+                              channel=src.name)
+            for lg in self.loggers:
+                lg.on_message_received(msg)
+
+
+class MemoryCanPort(CanPort):
+    def __init__(self, bus: MemoryCanBus, name: str) -> None:
+        super().__init__()
+        self.bus = bus
+        self.name = name
+        self.closed = False
+
+    def send(self, arbitration_id: int, data: bytes) -> None:
+        self.sent += 1
+        self.bus.deliver(self, arbitration_id, bytes(data))
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class PythonCanPort(CanPort):
+    """A python-can bus as a port; received frames are stamped with time.monotonic()."""
+
+    def __init__(self, bus: can.BusABC, name: str) -> None:
+        super().__init__()
+        self.bus = bus
+        self.name = name
+        self._loop = asyncio.get_running_loop()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._reader, daemon=True, name=f"can {name}")
+        self._thread.start()
+
+    def _reader(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self.bus.recv(0.05)
+            except can.CanError:
+                return
+            if msg is None or msg.is_error_frame or msg.is_remote_frame:
+                continue
+            frame = (time.monotonic(), msg.arbitration_id, bytes(msg.data))
+            try:
+                self._loop.call_soon_threadsafe(self._queue.put_nowait, frame)
+            except RuntimeError:
+                return
+
+    def send(self, arbitration_id: int, data: bytes) -> None:
+        self.sent += 1
+        self.bus.send(can.Message(arbitration_id=arbitration_id, data=data,
+                                  is_extended_id=False))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(1.0)
+        self.bus.shutdown()
