@@ -114,11 +114,18 @@ class CanRig:
             else:
                 self._log_bus = can.Bus(interface=cfg.bus, channel=cfg.channel)
                 self._notifier = can.Notifier(self._log_bus, [self._writer])
+        self._node_tasks: dict[str, asyncio.Task] = {}
         for node in (DriveNode(self.sim, self.t0, watchdog=cfg.watchdog),
                      NavNode(self.sim, self.t0), SonarNode(self.sim, self.t0)):
             self.nodes[node.name] = node
             runner = CanNodeRunner(node, self.port(node.name), self.clock)
-            self._tasks.append(asyncio.ensure_future(runner.run()))
+            task = asyncio.ensure_future(runner.run())
+            self._node_tasks[node.name] = task
+            self._tasks.append(task)
+
+    def kill(self, node: str) -> None:
+        """Fault injection: the node falls silent (no frames, no heartbeat)."""
+        self._node_tasks[node].cancel()
 
     async def stop(self) -> None:
         for t in self._tasks:

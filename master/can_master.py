@@ -1,0 +1,227 @@
+"""The sonar platform's PC104 program on CAN: adaptive line tracking and impedance avoidance.
+
+Every 20 ms (absolute schedule) it sends DRIVE_CMD from the latest NAV_POSE,
+and HEARTBEAT_PC104 every 500 ms.  A node whose heartbeat is missing for
+1.5 s is lost: reported, the drive disabled (enable = 0), the run ended.
+Frames with a wrong DLC or an unknown id are counted and ignored.
+
+Avoidance (Li & Zhang, target modification): each sonar k with a range d in
+(d_min, d_max) pushes with f = m - q (d - d_min), q = m / (d_max - d_min),
+away from its axis; the tangential part f_t of the sum (across the heading)
+drives the impedance B psi' + K psi = f_t (B = 0.5, K = 3); when an obstacle
+is straight ahead the normal part's sign picks the turning side (left); the
+target is rotated about the robot by psi and a new virtual line is drawn
+from C.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from dataclasses import dataclass, field
+
+from protocols import can as cdb
+from protocols.link import Clock
+from protocols.link.canbus import CanPort
+from sim.simulator import sonar_bearings_deg
+
+from .adaptive import AdaptiveLineTracker
+
+PERIOD_S = 0.020
+
+
+@dataclass
+class CanMasterConfig:
+    target: tuple[float, float]
+    tolerance_m: float = 0.2
+    time_limit_s: float = 120.0
+    adaptive: bool = True
+    v_m_s: float = 0.25
+    L_m: float = 0.15
+    k: float = 0.6
+    gamma: float = 0.05
+    track_m: float = 0.208
+    avoid: bool = True
+    B: float = 0.5
+    K: float = 3.0
+    m_force: float = 3.0
+    d_min_m: float = 0.15
+    d_max_m: float = 1.2
+    log: object = field(default=lambda _m: None)
+
+
+@dataclass
+class CanResult:
+    goal_reached: bool
+    reason: str
+    time_s: float
+    poses: list[tuple[float, float, float, float]]  # t, x, y, theta (NAV_POSE)
+    z_distance_m: list[tuple[float, float]]  # t, distance of C from the current line
+    wrong_dlc: int
+    unknown_id: int
+    lost_nodes: list[str]
+    reaction_ms: list[float]
+    commands: int
+
+
+class CanMaster:
+    def __init__(self, cfg: CanMasterConfig, port: CanPort) -> None:
+        self.cfg = cfg
+        self.port = port
+        self.clock = Clock()
+        self.tracker = AdaptiveLineTracker(L=cfg.L_m, v=cfg.v_m_s, k=cfg.k, gamma=cfg.gamma,
+                                           adaptive=cfg.adaptive)
+        self.pose: tuple[float, float, float] | None = None
+        self.sonar = [0.0] * 8
+        self.sonar_t = -1.0
+        self.heartbeat: dict[str, float] = {}
+        self.wrong_dlc = 0
+        self.unknown_id = 0
+        self.psi = 0.0
+        self._bearings = [math.radians(b) for b in sonar_bearings_deg()]
+        self._pending_sonar: float | None = None
+        self.reaction_ms: list[float] = []
+        self.stop = asyncio.Event()
+
+    def _on_frame(self, t: float, fid: int, data: bytes) -> None:
+        try:
+            name, f = cdb.decode(fid, data)
+        except cdb.WrongDlc:
+            self.wrong_dlc += 1
+            return
+        except cdb.UnknownId:
+            self.unknown_id += 1
+            return
+        if name == "NAV_POSE":
+            self.pose = (f["x"] / 1000.0, f["y"] / 1000.0, f["theta"])
+        elif name in ("SONAR_A", "SONAR_B"):
+            base = 0 if name == "SONAR_A" else 4
+            for i in range(4):
+                self.sonar[base + i] = f[f"range_{base + i + 1}"] / 1000.0
+            self.sonar_t = t
+            if self._pending_sonar is None:
+                self._pending_sonar = t
+        elif name.startswith("HEARTBEAT_") and name != "HEARTBEAT_PC104":
+            self.heartbeat[name.removeprefix("HEARTBEAT_")] = t
+
+    async def _rx(self) -> None:
+        while True:
+            t, fid, data = await self.port.recv()
+            self._on_frame(t, fid, data)
+
+    def _force(self) -> tuple[float, float]:
+        """Sum of the sonars' fictitious forces in the robot frame (x ahead, y left)."""
+        c = self.cfg
+        q = c.m_force / (c.d_max_m - c.d_min_m)
+        fx = fy = 0.0
+        for d, b in zip(self.sonar, self._bearings, strict=True):
+            if c.d_min_m < d < c.d_max_m:
+                mag = c.m_force - q * (d - c.d_min_m)
+                fx -= mag * math.cos(b)
+                fy -= mag * math.sin(b)
+        return fx, fy
+
+    def _send(self, name: str, fields: dict) -> None:
+        self.port.send(*cdb.encode(name, fields))
+
+    async def run(self) -> CanResult:
+        cfg = self.cfg
+        rx = asyncio.ensure_future(self._rx())
+        t0 = self.clock.now()
+        poses: list[tuple[float, float, float, float]] = []
+        zs: list[tuple[float, float]] = []
+        lost: list[str] = []
+        reached, reason = False, "time limit"
+        seq, k = 0, 0
+        started = False
+        try:
+            while True:
+                t_k = t0 + k * PERIOD_S
+                await self.clock.sleep_until(t_k, precise=False)
+                k += 1
+                if self.stop.is_set():
+                    reason = "stopped"
+                    break
+                if t_k - t0 > cfg.time_limit_s:
+                    break
+                if (k - 1) % 25 == 0:
+                    self._send("HEARTBEAT_PC104", {"state": cdb.STATE_OPERATIONAL})
+                for node in ("DRIVE", "NAV", "SONAR"):
+                    seen = self.heartbeat.get(node, t0)
+                    if t_k - seen > cdb.HEARTBEAT_LOST_S and node not in lost:
+                        lost.append(node)
+                        self.cfg.log(f"{node} node lost: no heartbeat for "
+                                     f"{cdb.HEARTBEAT_LOST_S} s; drive disabled")  # type: ignore
+                if lost:
+                    self._send("DRIVE_CMD", {"left_speed": 0, "right_speed": 0,
+                                             "seq": seq & 0xFF, "enable": 0})
+                    reason = f"node lost: {', '.join(lost)}"
+                    break
+                if self.pose is None:
+                    continue
+                x, y, a = self.pose
+                poses.append((t_k - t0, x, y, a))
+                if not started:
+                    self.tracker.start(x, y, a, cfg.target)
+                    started = True
+                target = cfg.target
+                if cfg.avoid:
+                    fx, fy = self._force()
+                    f_t = fy if abs(fy) > 1e-6 or fx >= 0 else abs(fx)  # ahead: turn left
+                    self.psi += PERIOD_S * (f_t - cfg.K * self.psi) / cfg.B
+                    if abs(self.psi) > 1e-3:
+                        dx, dy = target[0] - x, target[1] - y
+                        c, s = math.cos(self.psi), math.sin(self.psi)
+                        target = (x + c * dx - s * dy, y + s * dx + c * dy)
+                        self.tracker.retarget(x, y, a, target)
+                    elif self.tracker.line is not None and (self.tracker.line.xd,
+                                                            self.tracker.line.yd) != cfg.target:
+                        self.tracker.retarget(x, y, a, cfg.target)
+                xc, yc = x + cfg.L_m * math.cos(a), y + cfg.L_m * math.sin(a)
+                if math.hypot(cfg.target[0] - xc, cfg.target[1] - yc) <= cfg.tolerance_m:
+                    reached, reason = True, "goal reached"
+                    self._send("DRIVE_CMD", {"left_speed": 0, "right_speed": 0,
+                                             "seq": seq & 0xFF, "enable": 1})
+                    break
+                v, w, _z = self.tracker.step(x, y, a, PERIOD_S)
+                assert self.tracker.line is not None
+                zs.append((t_k - t0, self.tracker.line.distance(xc, yc)))
+                vl = v - w * cfg.track_m / 2
+                vr = v + w * cfg.track_m / 2
+                seq += 1
+                self._send("DRIVE_CMD", {"left_speed": int(round(vl * 1000)),
+                                         "right_speed": int(round(vr * 1000)),
+                                         "seq": seq & 0xFF, "enable": 1})
+                if self._pending_sonar is not None:
+                    self.reaction_ms.append((self.clock.now() - self._pending_sonar) * 1000)
+                    self._pending_sonar = None
+        finally:
+            self._send("DRIVE_CMD", {"left_speed": 0, "right_speed": 0, "seq": seq & 0xFF,
+                                     "enable": 0})
+            rx.cancel()
+        return CanResult(reached, reason, self.clock.now() - t0, poses, zs, self.wrong_dlc,
+                         self.unknown_id, lost, self.reaction_ms, seq)
+
+
+def run_can_virtual(scenario, seed: int | None = None, **over) -> tuple[CanResult, object]:  # noqa: ANN001
+    """The CAN master against the CAN rig in one process under the virtual clock."""
+    from firmware_emu.can_rig import CanRig, CanRigConfig
+    from protocols.link import run
+
+    g = scenario.data["goal"]
+
+    async def main():  # noqa: ANN202
+        rig = CanRig(CanRigConfig(scenario, seed=seed))
+        await rig.start()
+        try:
+            m = CanMaster(CanMasterConfig(target=(g["x_m"], g["y_m"]),
+                                          tolerance_m=g["tolerance_m"],
+                                          time_limit_s=scenario.data["scenario"]["duration_s"],
+                                          **over), rig.port("PC104"))
+            res = await m.run()
+            rig.sim.advance_to(res.time_s)
+            return res, rig
+        finally:
+            await rig.stop()
+
+    return run(main, virtual=True, start=100.0)
