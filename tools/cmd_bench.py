@@ -10,11 +10,12 @@ BENCHES = {
     "sim": "tools.bench_sim",
     "rig": "tools.bench_rig",
     "cycle": "tools.bench_cycle",
+    "can": "tools.bench_can",
 }
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="measure speed and timing (codec, sim, rig, cycle)")
+    p = sub.add_parser("bench", help="measure speed and timing (codec, sim, rig, cycle, can)")
     bsub = p.add_subparsers(dest="bench", metavar="BENCH", parser_class=type(p))
     bsub.required = True
     for name, mod in BENCHES.items():

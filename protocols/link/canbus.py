@@ -11,6 +11,7 @@ can feed a python-can writer (``can.CanutilsLogWriter`` for candump,
 from __future__ import annotations
 
 import asyncio
+import sys
 import threading
 import time
 from typing import Any
@@ -77,14 +78,20 @@ class MemoryCanPort(CanPort):
 
 
 class PythonCanPort(CanPort):
-    """A python-can bus as a port; received frames are stamped with time.monotonic()."""
+    """A python-can bus as a port.  A frame is stamped with the time the bus gives it (its
+    send time on the virtual interface, the driver's receive time on hardware) mapped onto
+    time.monotonic(), or with the reader's own time when the bus gives none."""
 
     def __init__(self, bus: can.BusABC, name: str) -> None:
         super().__init__()
         self.bus = bus
         self.name = name
         self._loop = asyncio.get_running_loop()
+        self._offset = time.monotonic() - time.time()  # bus stamps are time.time()
         self._stop = threading.Event()
+        # hand the GIL over every 0.5 ms (default 5 ms) so frames reach the loop promptly
+        if sys.getswitchinterval() > 0.0005:
+            sys.setswitchinterval(0.0005)
         self._thread = threading.Thread(target=self._reader, daemon=True, name=f"can {name}")
         self._thread.start()
 
@@ -96,7 +103,9 @@ class PythonCanPort(CanPort):
                 return
             if msg is None or msg.is_error_frame or msg.is_remote_frame:
                 continue
-            frame = (time.monotonic(), msg.arbitration_id, bytes(msg.data))
+            now = time.monotonic()
+            t = msg.timestamp + self._offset if msg.timestamp else now
+            frame = (min(t, now), msg.arbitration_id, bytes(msg.data))
             try:
                 self._loop.call_soon_threadsafe(self._queue.put_nowait, frame)
             except RuntimeError:
