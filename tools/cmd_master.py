@@ -30,10 +30,10 @@ def add_master_arguments(p: argparse.ArgumentParser) -> None:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("master", help="run the master program against two ports")
-    p.add_argument("--com1", required=True, help="board I port: pty path, /dev/ttyS0 or URL")
-    p.add_argument("--com2", required=True, help="board II port")
+    p.add_argument("--com1", help="board I port: pty path, /dev/ttyS0 or URL (required)")
+    p.add_argument("--com2", help="board II port (required)")
     p.add_argument("--vision", help="vision source (the rig's Unix socket path); default none")
-    p.add_argument("--goal", type=point, required=True, metavar="X,Y", help="goal in metres")
+    p.add_argument("--goal", type=point, metavar="X,Y", help="goal in metres (required)")
     p.add_argument("--start", type=point, default=(0.0, 0.0), metavar="X,Y",
                    help="where the robot stands when the position counters are zeroed")
     p.add_argument("--tolerance", type=nonneg_float, default=0.10, help="goal tolerance (m)")
@@ -41,6 +41,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baud", type=positive_int, default=9600)
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     add_master_arguments(p)
+    from .can_cli import add_can_arguments
+    add_can_arguments(p)
+    p.add_argument("--non-adaptive", action="store_true",
+                   help="with --can: the nominal line-tracking law instead of the adaptive one")
     p.set_defaults(func=main)
 
 
@@ -91,6 +95,13 @@ async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.can:
+        from .can_cli import master_main
+        return master_main(args)
+    missing = [o for o, v in (("--com1", args.com1), ("--com2", args.com2),
+                              ("--goal", args.goal)) if v is None]
+    if missing:
+        raise ConfigError(f"the following arguments are required: {', '.join(missing)}")
     tel = open_telemetry(args.telemetry)
     cfg = MasterConfig(goal=args.goal, start=args.start, tolerance_m=args.tolerance,
                        time_limit_s=args.time_limit, avoidance=args.avoidance,

@@ -61,6 +61,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--accept-bad-checksum", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--duration", type=nonneg_float, default=0.0,
                    help="stop after this many seconds (default: until SIGINT/SIGTERM)")
+    from .can_cli import add_can_arguments
+    add_can_arguments(p)
+    p.add_argument("--remote", type=positive_int, metavar="PORT",
+                   help="with --can: serve the bus over python-can-remote on this port")
+    p.add_argument("--bind", default="127.0.0.1", help="address for --remote (127.0.0.1)")
     p.set_defaults(func=main)
 
 
@@ -90,6 +95,9 @@ def _check_writable_dir(d: str, what: str) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.can:
+        from .can_cli import rig_main
+        return rig_main(args)
     if args.links:
         _check_writable_dir(args.links, "--links")
     if args.truth:

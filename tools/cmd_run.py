@@ -39,10 +39,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="seconds (default: the scenario's duration_s)")
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/<time>-<scenario>)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    from .can_cli import add_can_arguments
+    add_can_arguments(p)
+    p.add_argument("--non-adaptive", action="store_true",
+                   help="with --can: the nominal line-tracking law instead of the adaptive one")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.can:
+        from .can_cli import run_main
+        return run_main(args)
     cfg_rig = rig_config(args)  # validates scenario, faults (exit 2 before anything starts)
     scenario = cfg_rig.scenario
     if scenario.goal is None:
