@@ -90,3 +90,28 @@ def test_heartbeats_and_drive_commands_on_schedule():
     gaps = [b - a for a, b in zip(cmd, cmd[1:], strict=False)]
     assert len(hb) >= 3 and all(abs(g - 0.020) < 1e-6 for g in gaps[1:-1])
     assert cdb.decode(0x701, bytes([5]))[1]["state"] == 5
+
+
+def test_line_tracking_experiment_as_measured():
+    """Li & Zhang's line-tracking run (y = 100 x from (0, 0) at pi/3, delta_max 0.01 m/s,
+    k = 0.6, gamma = 0.05), non-adaptive against adaptive, truth distance of C from the line.
+
+    The paper reports the non-adaptive law departing by more than 5 cm and not converging.
+    That is NOT reproduced: with delta in the linear speed only (the paper's own model,
+    eq. 12) the nominal law converges too; both end within a centimetre (measured: 7.4 cm at
+    the start, mean 7 mm over the last 5 s for both).  This test pins what we measure, so a
+    change of the delta model that reproduces the paper must update it knowingly."""
+    from master.adaptive import Line
+    sc = load_scenario("adaptive-line")
+    line = Line.through(0.0, 0.0, 0.1, 10.0)
+    L = sc.data["robot"]["mass_centre_offset_m"]
+    late = {}
+    for adaptive in (False, True):
+        res, rig = run_can_virtual(sc, adaptive=adaptive, avoid=False)
+        assert res.goal_reached
+        t_end = rig.sim.truth[-1][0]
+        d = [line.distance(x + L * math.cos(th), y + L * math.sin(th))
+             for t, x, y, th in rig.sim.truth if t > t_end - 5]
+        late[adaptive] = sum(d) / len(d)
+    assert late[False] < 0.02 and late[True] < 0.02
+    assert late[True] <= late[False] + 0.001
