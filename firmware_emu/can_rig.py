@@ -9,7 +9,6 @@ own writers: ``.log`` candump format, ``.asc`` Vector ASC.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,6 +16,7 @@ import can
 
 from protocols.link import Clock
 from protocols.link.canbus import CanPort, MemoryCanBus, PythonCanPort
+from protocols.link.clock import Waker, cancel_and_wait
 from sim import Scenario, Simulator
 
 from .can_nodes import DriveNode, NavNode, Node, SonarNode
@@ -27,7 +27,7 @@ class CanNodeRunner:
         self.node = node
         self.port = port
         self.clock = clock or Clock()
-        self._wake: asyncio.Future[None] | None = None
+        self._waker = Waker()
 
     async def run(self) -> None:
         timers = asyncio.ensure_future(self._timers())
@@ -36,26 +36,16 @@ class CanNodeRunner:
                 t, fid, data = await self.port.recv()
                 for out in self.node.on_frame(t, fid, data):
                     self.port.send(*out)
-                if self._wake is not None and not self._wake.done():
-                    self._wake.set_result(None)
+                self._waker.wake()
         finally:
             timers.cancel()
 
     async def _timers(self) -> None:
-        loop = asyncio.get_running_loop()
         while True:
             dl = self.node.next_deadline()
-            fut = self._wake = loop.create_future()
-            if dl is not None and loop.time() < dl:
-                h = loop.call_at(dl, lambda f=fut: f.done() or f.set_result(None))
-                try:
-                    await fut
-                finally:
-                    h.cancel()
-                continue
-            if dl is None:
-                await fut
-                continue
+            if not await self._waker.until(dl):
+                continue  # a frame came in: the deadline may have moved
+            assert dl is not None
             for out in self.node.handle_timer(dl):
                 self.port.send(*out)
 
@@ -128,11 +118,7 @@ class CanRig:
         self._node_tasks[node].cancel()
 
     async def stop(self) -> None:
-        for t in self._tasks:
-            t.cancel()
-        for t in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await t
+        await cancel_and_wait(self._tasks)
         for p in self._ports:
             p.close()
         if self._notifier is not None:

@@ -13,6 +13,7 @@ from typing import IO
 import numpy as np
 
 from protocols.link import Clock, MemoryTransport, PtyTransport, SerialTransport, memory_pair
+from protocols.link.clock import cancel_and_wait
 from protocols.link.transport import Transport
 from protocols.link.wire import WirePort
 from sim import Scenario, Simulator
@@ -170,11 +171,7 @@ class Rig:
         return None
 
     async def stop(self) -> None:
-        for t in self._tasks:
-            t.cancel()
-        for t in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await t
+        await cancel_and_wait(self._tasks)
         if self.sim is not None:
             self.sim.advance_to(self.clock.now() - self.t0)
         self.flush_truth()

@@ -14,6 +14,7 @@ from typing import Protocol
 
 from protocols.errors import LinkError
 from protocols.link import Clock
+from protocols.link.clock import Waker
 from protocols.link.wire import WirePort
 
 from .faults import FaultInjector
@@ -34,7 +35,7 @@ class BoardRunner:
         self.wire = wire
         self.faults = faults
         self.clock = clock or Clock()
-        self._wake_fut: asyncio.Future[None] | None = None
+        self._waker = Waker()
         self.error: LinkError | None = None
         self.bytes_in = 0
 
@@ -57,27 +58,17 @@ class BoardRunner:
                         self.faults.log.add(t, self.faults.port, "freeze", ignored=b)
                         continue
                     self._emit(self.core.receive(bytes([b]), [t]))
-                if self._wake_fut is not None and not self._wake_fut.done():
-                    self._wake_fut.set_result(None)
+                self._waker.wake()
         finally:
             timer.cancel()
             self.wire.stop()
 
     async def _timers(self) -> None:
-        loop = asyncio.get_running_loop()
         while True:
             dl = self.core.next_deadline()
-            fut = self._wake_fut = loop.create_future()
-            if dl is None:
-                await fut
-                continue
-            if loop.time() < dl:
-                h = loop.call_at(dl, lambda f=fut: f.done() or f.set_result(None))
-                try:
-                    await fut
-                finally:
-                    h.cancel()
-                continue
+            if not await self._waker.until(dl):
+                continue  # new input: the deadline may have moved
+            assert dl is not None
             if self.faults is not None and self.faults.frozen(dl):
                 # a hung board runs no timers either; look again after the window
                 await self.clock.sleep(0.001)
