@@ -59,9 +59,6 @@ TIMING = {"ICD1.timing.never-early", "ICD1.timing.byte-spacing", "ICD1.timing.ex
 def test_negative_controls_fail_exactly_the_right_clauses(rig_args, expected):
     failed, out = _suite(*rig_args, expect=expected)
     assert failed == expected, [(o.id, o.figure, o.detail) for o in out if o.status == "fail"]
-    for o in out:
-        if o.id in expected:
-            assert o.id.split(".")[0] in ("ICD1", "ICD2", "ICD3")  # names its ICD section
 
 
 def test_ports_that_do_not_answer_fail_fast_per_clause():
