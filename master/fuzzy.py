@@ -20,7 +20,8 @@ from protocols.errors import ConfigError
 @dataclass(frozen=True)
 class MF:
     """Piecewise-linear membership: ``tri`` (a, b, c), ``left`` (b, c): 1 up to b then 0 at c,
-    ``right`` (a, b): 0 up to a then 1 from b."""
+    ``right`` (a, b): 0 up to a then 1 from b, ``trap`` (a, b, c, d) with infinite a or d
+    for shoulders."""
 
     kind: str
     pts: tuple[float, ...]
@@ -33,6 +34,9 @@ class MF:
         if self.kind == "left":
             b, c = self.pts
             return -np.inf, -np.inf, b, c
+        if self.kind == "trap":
+            a, b, c, d = self.pts
+            return a, b, c, d
         a, b = self.pts
         return a, b, np.inf, np.inf
 
@@ -46,6 +50,8 @@ class MF:
         if self.kind == "left":
             b, c = self.pts
             return np.clip((c - x) / (c - b), 0.0, 1.0)
+        if self.kind == "trap":
+            return SetBank({"m": self})(x)[0]
         if self.kind == "right":
             a, b = self.pts
             return np.clip((x - a) / (b - a), 0.0, 1.0)

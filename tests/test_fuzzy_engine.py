@@ -1,0 +1,118 @@
+"""The shared fuzzy engine against independent implementations (issue 8, first part)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import skfuzzy as fuzz
+
+from master.fuzzy import (
+    DIST_MF,
+    SPEED_CENTRES,
+    TABLE3_RIGHT,
+    THETA_MF,
+    THETA_SETS,
+    ChoomuangFLC,
+    left,
+    right,
+    tri,
+)
+from master.fuzzy_engine import IntervalType2, Mamdani, Rule, Sugeno, km
+from protocols.errors import ConfigError
+
+OUT_MF = {"FSBW": left(-100, -60), "BW": tri(-100, -60, -30), "SLBW": tri(-60, -30, 0),
+          "S": tri(-30, 0, 30), "SLFW": tri(0, 30, 60), "FW": tri(30, 60, 100),
+          "FSFW": right(60, 100)}
+U = np.linspace(-100, 100, 201)
+
+
+def _rules(table):
+    return [Rule((d, th), out) for d, row in table.items()
+            for th, out in zip(THETA_SETS, row, strict=True)]
+
+
+def _skfuzzy_reference(th, d):
+    """The same Mamdani system with scikit-fuzzy's primitives (min, max, centroid)."""
+    u_th, u_d = np.linspace(-120, 120, 241), np.linspace(-1, 6, 701)
+    mu_th = {k: fuzz.trapmf(u_th, _trap(m)) for k, m in THETA_MF.items()}
+    mu_d = {k: fuzz.trapmf(u_d, _trap(m)) for k, m in DIST_MF.items()}
+    out_mu = {k: m(U) for k, m in OUT_MF.items()}
+    agg = np.zeros_like(U)
+    for dset, row in TABLE3_RIGHT.items():
+        for thset, out in zip(THETA_SETS, row, strict=True):
+            w = min(fuzz.interp_membership(u_d, mu_d[dset], d),
+                    fuzz.interp_membership(u_th, mu_th[thset], th))
+            agg = np.fmax(agg, np.fmin(w, out_mu[out]))
+    return fuzz.defuzz(U, agg, "centroid")
+
+
+def _trap(mf):
+    """Our set as scikit-fuzzy's trapmf points (shoulders as far-out finite corners)."""
+    a, b, c, d = mf.trapezoid()
+    return [max(a, -1e6), max(b, -1e6), min(c, 1e6), min(d, 1e6)]
+
+
+def test_mamdani_centroid_agrees_with_scikit_fuzzy_on_a_grid():
+    ours = Mamdani("table 3", [DIST_MF, THETA_MF], OUT_MF, _rules(TABLE3_RIGHT), U)
+    ths = np.linspace(-85, 85, 18)
+    ds = np.linspace(0.05, 4.5, 12)
+    T, D = np.meshgrid(ths, ds)
+    got = ours(D, T)
+    ref = np.array([[_skfuzzy_reference(t, d) for t in ths] for d in ds])
+    assert np.max(np.abs(got - ref)) < 1e-6
+
+
+def test_weighted_defuzzifier_is_choomuang_eq_23():
+    ours = Mamdani("table 3", [DIST_MF, THETA_MF], OUT_MF, _rules(TABLE3_RIGHT), U,
+                   defuzz="weighted", centres=SPEED_CENTRES)
+    th, d = np.linspace(-80, 80, 33), np.linspace(0.1, 4.0, 33)
+    assert ours(d, th) == pytest.approx(ChoomuangFLC()(th, d)[0], abs=1e-9)
+    # by default the centres are the sets' centroids: a shoulder's is not its peak
+    plain = Mamdani("t", [DIST_MF, THETA_MF], OUT_MF, _rules(TABLE3_RIGHT), U,
+                    defuzz="weighted")
+    assert plain.out_centre[plain.out_names.index("FSBW")] == pytest.approx(-100 + 40 / 3)
+
+
+def test_km_matches_exhaustive_switch_points():
+    rng = np.random.default_rng(1)
+    c = np.sort(rng.uniform(-1, 1, 9))
+    lo = rng.uniform(0, 0.5, (9, 200))
+    up = lo + rng.uniform(0, 0.5, (9, 200))
+    yl, yr = km(c, lo, up)
+    best_l = np.full(200, np.inf)
+    best_r = np.full(200, -np.inf)
+    for k in range(len(c) + 1):  # every switch point, independently
+        wl = np.vstack([up[:k], lo[k:]])
+        wr = np.vstack([lo[:k], up[k:]])
+        best_l = np.minimum(best_l, (c[:, None] * wl).sum(0) / wl.sum(0))
+        best_r = np.maximum(best_r, (c[:, None] * wr).sum(0) / wr.sum(0))
+    assert np.max(np.abs(yl - best_l)) < 1e-9 and np.max(np.abs(yr - best_r)) < 1e-9
+
+
+def test_interval_type2_with_no_footprint_is_the_type1_controller():
+    it2 = IntervalType2("t", [DIST_MF, THETA_MF], SPEED_CENTRES, _rules(TABLE3_RIGHT), fou=0.0)
+    flc = ChoomuangFLC()
+    th, d = np.linspace(-80, 80, 41), np.linspace(0.05, 4.5, 41)
+    assert it2(d, th) == pytest.approx(flc(th, d)[0], abs=1e-9)
+    wide = IntervalType2("t", [DIST_MF, THETA_MF], SPEED_CENTRES, _rules(TABLE3_RIGHT),
+                         fou=0.3)
+    assert not np.allclose(wide(d, th), flc(th, d)[0])
+
+
+def test_sugeno_constant_and_linear():
+    sets = {"lo": left(0, 1), "hi": right(0, 1)}
+    const = Sugeno("s", [sets], [Rule(("lo",), 0.0), Rule(("hi",), 10.0)])
+    assert const(np.array([0.0, 0.5, 1.0])) == pytest.approx([0.0, 5.0, 10.0])
+    plane = Sugeno("p", [sets, sets], [Rule((a, b), (2.0, -3.0, 1.0)) for a in sets
+                                       for b in sets])
+    x, y = np.array([0.2, 0.7]), np.array([0.9, 0.1])
+    assert plane(x, y) == pytest.approx(2 * x - 3 * y + 1)
+
+
+def test_rule_with_undefined_set_is_refused_with_the_rule_named():
+    with pytest.raises(ConfigError, match=r"IF Q AND ZE THEN S: input 0 has no set 'Q'"):
+        Mamdani("m", [DIST_MF, THETA_MF], OUT_MF, [Rule(("Q", "ZE"), "S")], U)
+    with pytest.raises(ConfigError, match="output set 'FAST'"):
+        Mamdani("m", [DIST_MF, THETA_MF], OUT_MF, [Rule(("Z", "ZE"), "FAST")], U)
+    with pytest.raises(ConfigError, match="needs 3 coefficients"):
+        Sugeno("s", [DIST_MF, THETA_MF], [Rule(("Z", "ZE"), (1.0, 2.0))])
