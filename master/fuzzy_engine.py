@@ -112,8 +112,11 @@ class Mamdani:
             return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
         shape = w.shape[1:]
         wf = w.reshape(len(self.out), -1)  # (R, N)
-        clipped = np.minimum(wf[:, :, None], self.out_mu[self.out][:, None, :])  # (R, N, U)
-        agg = clipped.max(axis=0)  # (N, U)
+        # max_r min(w_r, mu_o) = min(max_r w_r, mu_o): clip each output set once, by the
+        # strongest of its rules
+        w_set = np.zeros((len(self.out_names), wf.shape[1]))
+        np.maximum.at(w_set, self.out, wf)
+        agg = np.minimum(w_set[:, :, None], self.out_mu[:, None, :]).max(axis=0)  # (N, U)
         return centroid(self.universe, agg).reshape(shape)
 
 

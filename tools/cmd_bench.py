@@ -11,6 +11,7 @@ BENCHES = {
     "rig": "tools.bench_rig",
     "cycle": "tools.bench_cycle",
     "can": "tools.bench_can",
+    "fuzzy": "tools.bench_fuzzy",
 }
 
 
