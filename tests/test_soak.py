@@ -6,7 +6,7 @@ import pytest
 
 from tools.bench_cycle import cycles
 
-pytestmark = [pytest.mark.soak, pytest.mark.realtime]
+pytestmark = [pytest.mark.soak, pytest.mark.realtime, pytest.mark.timeout(900)]
 
 
 def test_ten_minutes_of_the_master_against_the_rig():
