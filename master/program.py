@@ -24,7 +24,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,10 +34,12 @@ from protocols.errors import HilError, LinkError
 from protocols.link import Clock
 from protocols.link.transport import Transport
 
-from .avoidance import Avoidance, nearest
+from .avoidance import Avoidance, nearest, wrap
 from .drivers import Board1Driver, Board2Driver, probe
-from .estimation import Odometry, PaperEKF, wrap
 from .fuzzy import ChoomuangFLC
+
+if TYPE_CHECKING:
+    from .estimation import Odometry, PaperEKF
 
 PERIOD_S = 0.020
 
@@ -152,6 +154,9 @@ class Master:
             self.log("compass HDG_INVALID at start: initial heading uncertain")
         theta0 = hdg_to_heading(rep2.hdg)
         x0, y0 = self.cfg.start
+        # filterpy imports scipy (~0.7 s): only a master that starts pays for it, not every
+        # hil command (the rig, the benches, conform)
+        from .estimation import Odometry, PaperEKF
         self.odo = Odometry(x0, y0, theta0, self.cfg.track_m)
         self.ekf = PaperEKF(x0, y0, theta0, self.cfg.track_m, count_m=self.count_m)
         self.b1.rebase()
