@@ -26,8 +26,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO, TYPE_CHECKING, Any
 
-import numpy as np
-
 from protocols import board1, board2
 from protocols.board2 import M_PER_COUNT, hdg_to_heading
 from protocols.errors import HilError, LinkError
@@ -289,11 +287,3 @@ class Master:
             r1.cerr if r1 else "", r2.hdg_invalid if r2 else "", r2.pos_lost if r2 else "",
             int(down), int(self.avoid.active), f(ob.d_m if ob else None),
             f(math.degrees(ob.bearing_rad) if ob else None), f"{cms:.4f}"])
-
-
-def summary_numbers(values: list[float]) -> dict[str, float]:
-    arr = np.asarray([v for v in values if not math.isnan(v)])
-    if len(arr) == 0:
-        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
-    return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)),
-            "max": float(arr.max())}

@@ -89,7 +89,8 @@ def test_heartbeats_and_drive_commands_on_schedule():
     hb = [t for t, f, _ in got if f == 0x701]
     gaps = [b - a for a, b in zip(cmd, cmd[1:], strict=False)]
     assert len(hb) >= 3 and all(abs(g - 0.020) < 1e-6 for g in gaps[1:-1])
-    assert cdb.decode(0x701, bytes([5]))[1]["state"] == 5
+    states = {cdb.decode(f, d)[1]["state"] for _, f, d in got if f == 0x701}
+    assert states == {cdb.STATE_OPERATIONAL}  # the master's own heartbeat payload
 
 
 def test_line_tracking_experiment_as_measured():

@@ -86,7 +86,7 @@ def main(args: argparse.Namespace) -> int:
         x0, y0, _ = scenario.start
         limit = args.time_limit if args.time_limit is not None else \
             scenario.data["scenario"]["duration_s"]
-        progress = _Progress(not args.json, limit)
+        progress = _Progress(not args.json)
         cfg = MasterConfig(goal=(g["x_m"], g["y_m"]), start=(x0, y0), tolerance_m=g["tolerance_m"],
                            time_limit_s=limit, avoidance=args.avoidance, min_duty=args.min_duty,
                            give_up_s=args.give_up_s, telemetry=tel, log=progress.log)
@@ -117,7 +117,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 class _Progress:
-    def __init__(self, enabled: bool, limit: float) -> None:
+    def __init__(self, enabled: bool) -> None:
         self.enabled = enabled
 
     def log(self, msg: str) -> None:

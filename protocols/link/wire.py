@@ -54,21 +54,6 @@ class WirePort:
         if self._wake_fut is not None:
             _resolve(self._wake_fut)
 
-    def send_raw_at(self, data: bytes, t: float) -> None:
-        """Write ``data`` at time ``t`` outside the reply schedule (fault injection)."""
-        heapq.heappush(self._heap, (t, next(self._seq), bytes(data)))
-        self._kick()
-
-    @property
-    def idle(self) -> bool:
-        return not self._heap
-
-    async def flush(self) -> None:
-        """Wait until every scheduled byte is written."""
-        while self._heap:
-            await self.clock.sleep_until(max(t for t, _, _ in self._heap))
-            await asyncio.sleep(0)
-
     async def _write_loop(self) -> None:
         loop = asyncio.get_running_loop()
         virtual = getattr(loop, "virtual", False)
