@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import csv
+import functools
 import os
 import tempfile
 from dataclasses import dataclass, field
@@ -12,7 +13,9 @@ from typing import IO
 
 import numpy as np
 
+from protocols.capture import TO_BOARD, TO_PC104
 from protocols.link import Clock, MemoryTransport, PtyTransport, SerialTransport, memory_pair
+from protocols.link.capture import CaptureFile
 from protocols.link.clock import cancel_and_wait
 from protocols.link.transport import Transport
 from protocols.link.wire import WirePort
@@ -40,6 +43,8 @@ class RigConfig:
     truth_path: str | None = None
     fault_log: IO[str] | None = None
     vision: bool = True
+    pcap: str | None = None  # capture file (pcapng), one interface per port
+    ir: bool = False  # keep the nine IR rangers on (read in process: the ICD has no IR board)
     watchdog: bool = True
     pacing: bool = True  # negative control: False writes replies at once (breaks ICD 1)
     accept_bad_checksum: bool = False  # negative control: board I answers bad frames
@@ -66,6 +71,7 @@ class Rig:
         self._tmpdir: str | None = None
         self._transports: list[Transport] = []
         self._wires: list[WirePort] = []
+        self.capture: CaptureFile | None = None
 
     async def start(self) -> None:
         cfg = self.cfg
@@ -74,8 +80,8 @@ class Rig:
         # the stereo camera.  The IR rangers, sonars and gyro belong to other platforms:
         # switching them off here saves the rig their cost and changes nothing else
         # (every sensor draws from its own seeded stream).
-        sc = cfg.scenario.replace(**{f"sensors.{s}.enabled": False for s in ("ir", "sonar",
-                                                                              "gyro")})
+        off = ("sonar", "gyro") if cfg.ir else ("ir", "sonar", "gyro")
+        sc = cfg.scenario.replace(**{f"sensors.{s}.enabled": False for s in off})
         if not cfg.vision:
             sc = sc.replace(**{"sensors.stereo.enabled": False})
         self.sim = Simulator(sc, seed=cfg.seed)
@@ -84,6 +90,8 @@ class Rig:
                                  accept_bad_checksum=cfg.accept_bad_checksum)
         self.board2 = Board2Core(backend, cfg.fw_latency_s[1])
         rng = np.random.default_rng(cfg.fault_seed)
+        if cfg.pcap:
+            self.capture = CaptureFile(cfg.pcap)
         for name, core, override in (("com1", self.board1, cfg.board1_port),
                                      ("com2", self.board2, cfg.board2_port)):
             if override:
@@ -100,6 +108,9 @@ class Rig:
                 self.paths[name] = pty.path
             self._transports.append(tr)
             wire = WirePort(tr, cfg.baud, paced=None if cfg.pacing else False, clock=self.clock)
+            if self.capture is not None:
+                wire.on_rx = functools.partial(self.capture.record, name, TO_BOARD)
+                wire.on_tx = functools.partial(self.capture.record, name, TO_PC104)
             self._wires.append(wire)
             pf = cfg.faults.get(name)
             inj = None
@@ -182,6 +193,8 @@ class Rig:
             await self.vision.close()
         for w in self._wires:
             w.close()
+        if self.capture is not None:
+            self.capture.close()
         if self._tmpdir:
             with contextlib.suppress(OSError):
                 os.rmdir(self._tmpdir)

@@ -36,7 +36,7 @@ def wrap(a: float) -> float:
 
 @dataclass
 class Line:
-    """The virtual line from C's start toward the target D."""
+    """A virtual line through (x0, y0) toward the target D (xd, yd)."""
 
     x0: float
     y0: float
@@ -91,9 +91,15 @@ class AdaptiveLineTracker:
     theta: np.ndarray = field(default_factory=lambda: np.zeros(7))
     line: Line | None = None
 
-    def start(self, x: float, y: float, a: float, target: tuple[float, float]) -> None:
-        xc, yc = x + self.L * math.cos(a), y + self.L * math.sin(a)
-        self.line = Line.through(xc, yc, *target)
+    def start(self, x: float, y: float, a: float, target: tuple[float, float],
+              line: tuple[float, float, float, float] | None = None) -> None:
+        """The first virtual line: ``line`` (x0, y0, x1, y1) when the task names one (the
+        paper's y = 100 x), else from where C stands to the target."""
+        if line is not None:
+            self.line = Line.through(*line)
+        else:
+            xc, yc = x + self.L * math.cos(a), y + self.L * math.sin(a)
+            self.line = Line.through(xc, yc, *target)
         self.theta = np.zeros(len(self.centres_deg))
 
     def retarget(self, x: float, y: float, a: float, target: tuple[float, float]) -> None:

@@ -42,6 +42,7 @@ class CanMasterConfig:
     gamma: float = 0.05
     track_m: float = 0.208
     avoid: bool = True
+    line: tuple[float, float, float, float] | None = None  # the first line, if the task names one
     B: float = 0.5
     K: float = 3.0
     m_force: float = 3.0
@@ -162,7 +163,7 @@ class CanMaster:
                 x, y, a = self.pose
                 poses.append((t_k - t0, x, y, a))
                 if not started:
-                    self.tracker.start(x, y, a, cfg.target)
+                    self.tracker.start(x, y, a, cfg.target, cfg.line)
                     started = True
                 target = cfg.target
                 if cfg.avoid:
@@ -203,12 +204,17 @@ class CanMaster:
                          self.unknown_id, lost, self.reaction_ms, seq)
 
 
-def run_can_virtual(scenario, seed: int | None = None, **over) -> tuple[CanResult, object]:  # noqa: ANN001
-    """The CAN master against the CAN rig in one process under the virtual clock."""
+def run_can_virtual(scenario, seed: int | None = None, virtual: bool = True,  # noqa: ANN001
+                    **over) -> tuple[CanResult, object]:
+    """The CAN master against the CAN rig in one process, under the virtual clock (or the
+    real one with ``virtual=False``: the same in-memory bus, real-time periods)."""
     from firmware_emu.can_rig import CanRig, CanRigConfig
     from protocols.link import run
 
     g = scenario.data["goal"]
+    ln = scenario.data.get("line")
+    if ln and "line" not in over:
+        over["line"] = (*ln["from_m"], *ln["to_m"])
 
     async def main():  # noqa: ANN202
         rig = CanRig(CanRigConfig(scenario, seed=seed))
@@ -224,4 +230,4 @@ def run_can_virtual(scenario, seed: int | None = None, **over) -> tuple[CanResul
         finally:
             await rig.stop()
 
-    return run(main, virtual=True, start=100.0)
+    return run(main, virtual=virtual, start=100.0)

@@ -1,5 +1,9 @@
-"""The real master against the real boards in one process: in memory under the virtual
-clock (deterministic, faster than real time) for tests and experiments."""
+"""The real master against the real boards in one process.
+
+``run_virtual``: in memory under the virtual clock (deterministic for a seed, faster
+than real time) for tests and experiments.  ``run_realtime``: the same over fresh
+ptys on the real clock, the boards' wire timing applied (experiments' --real-time).
+"""
 
 from __future__ import annotations
 
@@ -9,11 +13,12 @@ from typing import Any
 
 from firmware_emu.faults import PortFaults
 from firmware_emu.rig import Rig, RigConfig
-from protocols.link import run
+from protocols.link import SerialTransport, run
 from sim import Scenario
 
+from .controllers import CONTROLLERS, RobotParams
 from .program import Master, MasterConfig, MasterResult
-from .vision import SimVision
+from .vision import SimIR, SimVision
 
 
 @dataclass
@@ -39,20 +44,43 @@ def master_config_for(scenario: Scenario, **over: Any) -> MasterConfig:
     return MasterConfig(**kw)
 
 
+def _needs_ir(master_over: dict[str, Any]) -> bool:
+    name = master_over.get("controller", "choomuang")
+    return name in CONTROLLERS and CONTROLLERS[name](RobotParams()).needs_ir
+
+
+async def _closed_loop(scenario: Scenario, seed: int | None, faults: dict[str, PortFaults],
+                       transport: str, master_over: dict[str, Any]) -> LoopRun:
+    ir = _needs_ir(master_over)
+    rig = Rig(RigConfig(scenario, seed=seed, transport=transport, faults=faults, ir=ir))
+    await rig.start()
+    opened: list[SerialTransport] = []
+    try:
+        if transport == "memory":
+            com1, com2 = rig.user_ends["com1"], rig.user_ends["com2"]
+        else:
+            opened = [SerialTransport(rig.paths["com1"], rig.cfg.baud),
+                      SerialTransport(rig.paths["com2"], rig.cfg.baud)]
+            com1, com2 = opened
+        m = Master(master_config_for(scenario, **master_over), com1, com2, SimVision(rig),
+                   SimIR(rig) if ir else None)
+        res = await m.run()
+        assert rig.sim is not None
+        rig.sim.advance_to(res.t_end - rig.t0)
+        return LoopRun(res, list(rig.sim.truth), list(rig.sim.collisions), rig.sim.pose(),
+                       rig.t0)
+    finally:
+        for t in opened:
+            t.close()
+        await rig.stop()
+
+
 def run_virtual(scenario: Scenario, seed: int | None = None,
                 faults: dict[str, PortFaults] | None = None, **master_over: Any) -> LoopRun:
-    async def main() -> LoopRun:
-        rig = Rig(RigConfig(scenario, seed=seed, transport="memory", faults=faults or {}))
-        await rig.start()
-        try:
-            m = Master(master_config_for(scenario, **master_over), rig.user_ends["com1"],
-                       rig.user_ends["com2"], SimVision(rig))
-            res = await m.run()
-            assert rig.sim is not None
-            rig.sim.advance_to(res.t_end - rig.t0)
-            return LoopRun(res, list(rig.sim.truth), list(rig.sim.collisions),
-                           rig.sim.pose(), rig.t0)
-        finally:
-            await rig.stop()
+    return run(lambda: _closed_loop(scenario, seed, faults or {}, "memory", master_over),
+               virtual=True, start=1000.0)
 
-    return run(main, virtual=True, start=1000.0)
+
+def run_realtime(scenario: Scenario, seed: int | None = None,
+                 faults: dict[str, PortFaults] | None = None, **master_over: Any) -> LoopRun:
+    return run(lambda: _closed_loop(scenario, seed, faults or {}, "pty", master_over))

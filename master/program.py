@@ -33,8 +33,8 @@ from protocols.link import Clock
 from protocols.link.transport import Transport
 
 from .avoidance import Avoidance, nearest, wrap
+from .controllers import Observation, RobotParams, make_controller
 from .drivers import Board1Driver, Board2Driver, probe
-from .fuzzy import ChoomuangFLC
 
 if TYPE_CHECKING:
     from .estimation import Odometry, PaperEKF
@@ -56,6 +56,8 @@ class MasterConfig:
     wheel_diameter_m: float = 0.0925
     counts_per_rev: int = 200
     avoidance: str = "tangent"
+    controller: str = "choomuang"  # master.controllers.CONTROLLERS
+    top_speed_m_s: float = 0.45  # wheel speed at full duty (the controllers' 100 %)
     min_duty: float = 0.06
     give_up_s: float = 3.0
     sequential: bool = False  # service the ports one after the other (bench only)
@@ -107,13 +109,17 @@ def command_from_velocities(seq: int, v_right_pct: float, v_left_pct: float,
 
 
 class Master:
-    def __init__(self, cfg: MasterConfig, com1: Transport, com2: Transport, vision) -> None:  # noqa: ANN001
+    def __init__(self, cfg: MasterConfig, com1: Transport, com2: Transport, vision,  # noqa: ANN001
+                 ir=None) -> None:  # noqa: ANN001 - anything with latest() -> nine ranges
         self.cfg = cfg
+        self.ir = ir
         self.b1 = Board1Driver(com1)
         self.b2 = Board2Driver(com2)
         self.vision = vision
         self.clock = Clock()
-        self.flc = ChoomuangFLC()
+        self.ctrl = make_controller(cfg.controller, RobotParams(cfg.track_m, cfg.top_speed_m_s))
+        if self.ctrl.needs_ir and ir is None:
+            raise MasterError(f"controller {cfg.controller} needs the IR rangers; none connected")
         self.avoid = Avoidance(cfg.avoidance)
         self.count_m = math.pi * cfg.wheel_diameter_m / cfg.counts_per_rev
         self.odo: Odometry | None = None
@@ -253,8 +259,10 @@ class Master:
             ob = nearest(self.vision.latest())
             theta_avoid = self.avoid.theta_avoid(t_k - t0, th, theta_g, ob, dgoal)
             theta_err = math.degrees(wrap(th - theta_avoid))
-            vr, vl = self.flc(theta_err, dgoal)
-            vr, vl = float(vr), float(vl)
+            obs = Observation(t_k - t0, x, y, th, cfg.goal, cfg.start, dgoal, theta_g, theta_err,
+                              ob, self.ir.latest() if self.ir is not None else None)
+            vr, vl_fwd = self.ctrl.step(obs)
+            vr, vl = float(vr), -float(vl_fwd)  # the left motor is mirrored
             if dgoal <= cfg.tolerance_m:
                 reached, reason = True, "goal reached"
             if reached or down_since:
@@ -285,5 +293,6 @@ class Master:
             cmd.dir1, cmd.dir2, cmd.brake, cmd.pwm1, cmd.pwm2, f(ms1), f(ms2),
             int(r1 is not None), int(r2 is not None), r1.wdt if r1 else "",
             r1.cerr if r1 else "", r2.hdg_invalid if r2 else "", r2.pos_lost if r2 else "",
-            int(down), int(self.avoid.active), f(ob.d_m if ob else None),
+            int(down), int(self.avoid.active if self.ctrl.name == "choomuang" else
+                           self.ctrl.avoiding), f(ob.d_m if ob else None),
             f(math.degrees(ob.bearing_rad) if ob else None), f"{cms:.4f}"])

@@ -87,3 +87,16 @@ class SimVision:
 
     async def close(self) -> None:
         return None
+
+
+class SimIR:
+    """In-process: the rig's simulator IR rangers (the ICD has no IR board; the IR
+    paper's robot reads them on its own bus)."""
+
+    name = "sim-ir"
+
+    def __init__(self, rig) -> None:  # noqa: ANN001 - firmware_emu.rig.Rig
+        self.rig = rig
+
+    def latest(self) -> np.ndarray:
+        return np.asarray(self.rig.sim.read.ir, dtype=float)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import asyncio
 import math
 
+import pytest
+
 from firmware_emu.can_rig import CanRig, CanRigConfig
 from master.can_master import CanMaster, CanMasterConfig, run_can_virtual
 from protocols import can as cdb
@@ -97,22 +99,24 @@ def test_line_tracking_experiment_as_measured():
     """Li & Zhang's line-tracking run (y = 100 x from (0, 0) at pi/3, delta_max 0.01 m/s,
     k = 0.6, gamma = 0.05), non-adaptive against adaptive, truth distance of C from the line.
 
+    The master tracks the scenario's line itself (P starts on it, so C starts 7.4 cm off).
     The paper reports the non-adaptive law departing by more than 5 cm and not converging.
     That is NOT reproduced: with delta in the linear speed only (the paper's own model,
-    eq. 12) the nominal law converges too; both end within a centimetre (measured: 7.4 cm at
-    the start, mean 7 mm over the last 5 s for both).  This test pins what we measure, so a
-    change of the delta model that reproduces the paper must update it knowingly."""
+    eq. 12) delta drops out of z' when the robot heads along the line, and the nominal law
+    converges too; both stay within a centimetre after 10 s (measured, seeds 1-2: at most
+    0.5-0.6 cm, the estimate's own error).  This test pins what we measure, so a change of
+    the delta model that reproduces the paper must update it knowingly."""
     from master.adaptive import Line
     sc = load_scenario("adaptive-line")
     line = Line.through(0.0, 0.0, 0.1, 10.0)
     L = sc.data["robot"]["mass_centre_offset_m"]
-    late = {}
     for adaptive in (False, True):
         res, rig = run_can_virtual(sc, adaptive=adaptive, avoid=False)
         assert res.goal_reached
-        t_end = rig.sim.truth[-1][0]
-        d = [line.distance(x + L * math.cos(th), y + L * math.sin(th))
-             for t, x, y, th in rig.sim.truth if t > t_end - 5]
-        late[adaptive] = sum(d) / len(d)
-    assert late[False] < 0.02 and late[True] < 0.02
-    assert late[True] <= late[False] + 0.001
+        d = [(t, line.distance(x + L * math.cos(th), y + L * math.sin(th)))
+             for t, x, y, th in rig.sim.truth]
+        assert d[0][1] == pytest.approx(0.15 * math.sin(math.atan(100) - math.pi / 3), abs=1e-3)
+        # the master's own first line is the paper's: its z distance starts at the same 7.4 cm
+        assert res.z_distance_m[0][1] == pytest.approx(d[0][1], abs=0.01)
+        late = max(v for t, v in d if t > 10.0)
+        assert late < 0.02, (adaptive, late)

@@ -116,3 +116,46 @@ def test_rule_with_undefined_set_is_refused_with_the_rule_named():
         Mamdani("m", [DIST_MF, THETA_MF], OUT_MF, [Rule(("Z", "ZE"), "FAST")], U)
     with pytest.raises(ConfigError, match="needs 3 coefficients"):
         Sugeno("s", [DIST_MF, THETA_MF], [Rule(("Z", "ZE"), (1.0, 2.0))])
+
+
+def _pyit2fls_reference(it2: IntervalType2, xs: list[np.ndarray]) -> np.ndarray:
+    """The same IT2 system with pyit2fls (test-only): its trapezoid membership functions for
+    the upper and lower sets, min t-norm, and its Karnik-Mendel type reduction over the
+    rule consequent centres."""
+    from pyit2fls import KM_algorithm, min_t_norm, trapezoid_mf
+
+    def mu(bank, x):  # (sets, N) from pyit2fls's own trapezoid_mf
+        out = []
+        for a, b, c, d in zip(bank.a, bank.b, bank.c, bank.d, strict=True):
+            p = [max(a, -1e6), max(b, -1e6), min(c, 1e6), min(d, 1e6), 1.0]
+            out.append(trapezoid_mf(x, p))
+        return np.array(out)
+
+    ups = [mu(b, x) for b, x in zip(it2.up_banks, xs, strict=True)]
+    los = [mu(b, x) for b, x in zip(it2.lo_banks, xs, strict=True)]
+    result = []
+    for n in range(len(xs[0])):
+        rows = []
+        for r, cols in enumerate(it2.idx):
+            f_up = min_t_norm(*[ups[i][j, n] for i, j in enumerate(cols)])
+            f_lo = min_t_norm(*[los[i][j, n] for i, j in enumerate(cols)])
+            rows.append([it2.centres[r], it2.centres[r], min(f_lo, f_up), f_up])
+        yl, yr = KM_algorithm(np.array(rows))
+        result.append((yl + yr) / 2)
+    return np.array(result)
+
+
+@pytest.mark.parametrize("fou", [0.1, 0.2, 0.4])
+def test_interval_type2_agrees_with_pyit2fls_on_a_grid(fou):
+    """Our vectorised IT2 (footprint, firing intervals, KM) against pyit2fls on the IT2
+    paper's table I controllers (v and omega), on a 21 x 21 grid of inputs."""
+    from master.controllers import IT2_ANGLE, IT2_DIST, TABLE_I, centroids, evenly, table_rules
+    dist, ang = evenly(IT2_DIST, 0.0, 30.0), evenly(IT2_ANGLE, -3.0, 3.0)
+    g_d, g_a = np.meshgrid(np.linspace(0, 30, 21), np.linspace(-3, 3, 21))
+    d, a = g_d.ravel(), g_a.ravel()
+    for which, cs in ((0, centroids(["VS", "S", "F", "VF"], 0, 0.2)),
+                      (1, centroids(IT2_ANGLE, -0.8, 0.8))):
+        it2 = IntervalType2("t", [dist, ang], cs, table_rules(TABLE_I, IT2_DIST, which), fou=fou)
+        ours = it2(d, a)
+        ref = _pyit2fls_reference(it2, [d, a])
+        assert np.max(np.abs(ours - ref)) < 1e-6

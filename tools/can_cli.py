@@ -113,9 +113,11 @@ def rig_main(args: argparse.Namespace) -> int:
 
 
 def master_config(goal: tuple[float, float], tolerance: float, limit: float,
-                  args: argparse.Namespace, log: Any) -> CanMasterConfig:
+                  args: argparse.Namespace, log: Any,
+                  line: tuple[float, float, float, float] | None = None) -> CanMasterConfig:
     return CanMasterConfig(target=goal, tolerance_m=tolerance, time_limit_s=limit,
-                           adaptive=not getattr(args, "non_adaptive", False), log=log)
+                           adaptive=not getattr(args, "non_adaptive", False), log=log,
+                           line=line)
 
 
 def master_main(args: argparse.Namespace) -> int:
@@ -172,8 +174,10 @@ def run_main(args: argparse.Namespace) -> int:
                                   channel=args.channel, log=log))
         await rig.start()
         try:
+            ln = scenario.data.get("line")
             m = CanMaster(master_config((g["x_m"], g["y_m"]), g["tolerance_m"], limit, args,
-                                        lambda s: print(f"hil run: {s}", file=sys.stderr)),
+                                        lambda s: print(f"hil run: {s}", file=sys.stderr),
+                                        (*ln["from_m"], *ln["to_m"]) if ln else None),
                           rig.port("PC104"))
             res = await m.run()
             rig.sim.advance_to(rig.clock.now() - rig.t0)

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from protocols.errors import ConfigError, HilError, LinkError
 
 SUBCOMMANDS = ["tools.cmd_bench", "tools.cmd_rig", "tools.cmd_master", "tools.cmd_run",
-               "tools.cmd_conform"]
+               "tools.cmd_conform", "tools.cmd_experiment"]
 
 
 class UsageError(Exception):

@@ -12,6 +12,7 @@ BENCHES = {
     "cycle": "tools.bench_cycle",
     "can": "tools.bench_can",
     "fuzzy": "tools.bench_fuzzy",
+    "experiment": "tools.bench_experiment",
 }
 
 

@@ -13,13 +13,34 @@ from master.program import Master, MasterConfig, MasterError, MasterResult
 from master.vision import NoVision, SocketVision
 from protocols.errors import ConfigError, LinkError
 from protocols.link import SerialTransport, run
+from protocols.link.capture import CaptureFile, CapturingTransport
 from protocols.link.clock import try_realtime_priority
 
 from .cli import nonneg_float, point, positive_int
 
 
+def controller_name(text: str) -> str:
+    from master.controllers import CONTROLLERS
+    if text not in CONTROLLERS:
+        raise argparse.ArgumentTypeError(f"unknown controller {text!r}; known: "
+                                         f"{', '.join(CONTROLLERS)}")
+    return text
+
+
+def refuse_ir_controller(name: str) -> None:
+    from master.controllers import make_controller
+    if make_controller(name).needs_ir:
+        raise ConfigError(f"--controller {name} needs the nine IR rangers, which the serial "
+                          "boards do not carry (ICD); run it with hil experiment ir-navigation")
+
+
 def add_master_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--telemetry", metavar="FILE", help="write the per-cycle telemetry CSV")
+    p.add_argument("--pcap", metavar="FILE",
+                   help="capture both ports, as the master sees them, to a pcapng file")
+    p.add_argument("--controller", type=controller_name, default="choomuang",
+                   help="choomuang (default), it2-t1, it2-it2, ir-nav; ir-flcao needs IR "
+                        "rangers, which only the in-process runs of hil experiment have")
     p.add_argument("--avoidance", choices=["tangent", "literal", "off"], default="tangent",
                    help="eqs. 24-26 reading (default tangent; see docs/protocol.md)")
     p.add_argument("--min-duty", type=nonneg_float, default=0.06,
@@ -62,8 +83,9 @@ def stderr_log(msg: str) -> None:
 
 
 async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None,
-                     baud: int) -> MasterResult:
+                     baud: int, pcap: str | None = None) -> MasterResult:
     """Open everything (a failure here is a usage error: nothing has moved), then run."""
+    capture = CaptureFile(pcap) if pcap else None
     try:
         t1 = SerialTransport(com1, baud)
     except LinkError as e:
@@ -80,6 +102,9 @@ async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None
         t1.close()
         t2.close()
         raise ConfigError(f"--vision: {e}") from None
+    if capture is not None:
+        t1 = CapturingTransport(t1, capture, "com1", baud)
+        t2 = CapturingTransport(t2, capture, "com2", baud)
     m = Master(cfg, t1, t2, src)
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -92,6 +117,8 @@ async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None
         await src.close()
         t1.close()
         t2.close()
+        if capture is not None:
+            capture.close()
 
 
 def main(args: argparse.Namespace) -> int:
@@ -102,14 +129,16 @@ def main(args: argparse.Namespace) -> int:
                               ("--goal", args.goal)) if v is None]
     if missing:
         raise ConfigError(f"the following arguments are required: {', '.join(missing)}")
+    refuse_ir_controller(args.controller)
     tel = open_telemetry(args.telemetry)
     cfg = MasterConfig(goal=args.goal, start=args.start, tolerance_m=args.tolerance,
                        time_limit_s=args.time_limit, avoidance=args.avoidance,
                        min_duty=args.min_duty, give_up_s=args.give_up_s, telemetry=tel,
-                       log=stderr_log)
+                       log=stderr_log, controller=args.controller)
     try_realtime_priority()
     try:
-        res = run(lambda: run_master(cfg, args.com1, args.com2, args.vision, args.baud))
+        res = run(lambda: run_master(cfg, args.com1, args.com2, args.vision, args.baud,
+                                     args.pcap))
     except MasterError as e:
         print(f"hil master: error: {e}", file=sys.stderr)
         return 1

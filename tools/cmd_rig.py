@@ -10,12 +10,14 @@ import os
 import signal
 import sys
 from pathlib import Path
+from typing import Any
 
 from firmware_emu.faults import parse_fault_specs
 from firmware_emu.rig import Rig, RigConfig
 from protocols.errors import ConfigError
 from protocols.link import run
 from protocols.link.clock import try_realtime_priority
+from protocols.link.rfc2217 import Rfc2217Server
 from sim import load_scenario
 
 from .cli import nonneg_float, positive_int
@@ -55,6 +57,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--board1-port", metavar="PORT", help="serve board I on this tty or URL")
     p.add_argument("--board2-port", metavar="PORT", help="serve board II on this tty or URL")
     p.add_argument("--no-vision", action="store_true", help="do not serve the vision source")
+    p.add_argument("--pcap", metavar="FILE",
+                   help="capture both ports to this pcapng file (docs/capture.md)")
+    p.add_argument("--rfc2217", type=port_number, metavar="PORT_BASE",
+                   help="also serve board I on PORT_BASE and board II on PORT_BASE+1 as "
+                        "RFC 2217 servers (rfc2217://HOST:PORT), bound to --bind")
     # negative controls for the conformance suite: rigs that break the contract on purpose
     p.add_argument("--no-watchdog", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--no-pacing", action="store_true", help=argparse.SUPPRESS)
@@ -65,8 +72,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_can_arguments(p)
     p.add_argument("--remote", type=positive_int, metavar="PORT",
                    help="with --can: serve the bus over python-can-remote on this port")
-    p.add_argument("--bind", default="127.0.0.1", help="address for --remote (127.0.0.1)")
+    p.add_argument("--bind", default="127.0.0.1",
+                   help="address for --rfc2217 and --remote (default 127.0.0.1)")
     p.set_defaults(func=main)
+
+
+def port_number(text: str) -> int:
+    try:
+        v = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a TCP port: {text!r}") from None
+    if not 0 <= v <= 65534:
+        raise argparse.ArgumentTypeError(f"a TCP port base is 0 to 65534, got {text!r}")
+    return v
 
 
 def rig_config(args: argparse.Namespace, **extra) -> RigConfig:
@@ -108,14 +126,22 @@ def main(args: argparse.Namespace) -> int:
     cfg = rig_config(args, truth_path=args.truth, board1_port=args.board1_port,
                      board2_port=args.board2_port, vision=not args.no_vision,
                      watchdog=not args.no_watchdog, pacing=not args.no_pacing,
-                     accept_bad_checksum=args.accept_bad_checksum)
+                     accept_bad_checksum=args.accept_bad_checksum, pcap=args.pcap)
+    if args.pcap:
+        try:
+            Path(args.pcap).open("ab").close()
+        except OSError as e:
+            raise ConfigError(f"--pcap {args.pcap}: {e.strerror}") from None
     try_realtime_priority()
-    return run(lambda: serve(cfg, args.links, args.duration))
+    rfc = (args.bind, args.rfc2217) if args.rfc2217 is not None else None
+    return run(lambda: serve(cfg, args.links, args.duration, rfc))
 
 
-async def serve(cfg: RigConfig, links: str | None, duration: float) -> int:
+async def serve(cfg: RigConfig, links: str | None, duration: float,
+                rfc2217: tuple[str, int] | None = None) -> int:
     rig = Rig(cfg)
     await rig.start()
+    servers: list[Rfc2217Server] = []
     made: list[Path] = []
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
@@ -130,8 +156,16 @@ async def serve(cfg: RigConfig, links: str | None, duration: float) -> int:
                         link.unlink()
                     link.symlink_to(rig.paths[name])
                     made.append(link)
-        ready = {"com1": rig.paths["com1"], "com2": rig.paths["com2"],
-                 "vision": rig.paths.get("vision"), "pid": os.getpid()}
+        ready: dict[str, Any] = {"com1": rig.paths["com1"], "com2": rig.paths["com2"],
+                                 "vision": rig.paths.get("vision"), "pid": os.getpid()}
+        if rfc2217 is not None:
+            host, base = rfc2217
+            for i, name in enumerate(("com1", "com2")):
+                srv = Rfc2217Server(rig.paths[name], host, base + i if base else 0, cfg.baud,
+                                    log=lambda m: print(f"hil rig: {m}", file=sys.stderr))
+                srv.start()
+                servers.append(srv)
+            ready["rfc2217"] = {n: s.url for n, s in zip(("com1", "com2"), servers, strict=True)}
         sys.stdout.write(json.dumps(ready) + "\n")
         sys.stdout.flush()
         print(f"hil rig: scenario {cfg.scenario.name}, {cfg.baud} baud; COM1 {rig.paths['com1']}, "
@@ -142,6 +176,8 @@ async def serve(cfg: RigConfig, links: str | None, duration: float) -> int:
         else:
             await stop.wait()
     finally:
+        for srv in servers:
+            srv.stop()
         await rig.stop()
         for link in made:
             with contextlib.suppress(OSError):

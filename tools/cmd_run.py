@@ -23,7 +23,7 @@ from protocols.link.clock import try_realtime_priority
 from sim import Scenario
 
 from .cli import nonneg_float
-from .cmd_master import add_master_arguments, open_telemetry, run_master
+from .cmd_master import add_master_arguments, open_telemetry, refuse_ir_controller, run_master
 from .cmd_rig import add_rig_arguments, rig_config
 from .plot import trajectory_png
 from .report import quantile
@@ -46,20 +46,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def main(args: argparse.Namespace) -> int:
-    if args.can:
-        from .can_cli import run_main
-        return run_main(args)
-    cfg_rig = rig_config(args)  # validates scenario, faults (exit 2 before anything starts)
-    scenario = cfg_rig.scenario
-    if scenario.goal is None:
-        raise ConfigError(f"scenario {scenario.name} has no [goal]")
-    out = Path(args.out) if args.out else ROOT / "runs" / (
-        time.strftime("%Y%m%d-%H%M%S") + f"-{scenario.name}")
+def run_folder(given: str | None, name: str) -> Path:
+    """--out DIR, or runs/<time>-<name> in the project; created, or a usage error."""
+    out = Path(given) if given else ROOT / "runs" / (time.strftime("%Y%m%d-%H%M%S") + f"-{name}")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise ConfigError(f"--out {out}: {e.strerror}") from None
+    return out
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.can:
+        from .can_cli import run_main
+        return run_main(args)
+    refuse_ir_controller(args.controller)
+    cfg_rig = rig_config(args)  # validates scenario, faults (exit 2 before anything starts)
+    scenario = cfg_rig.scenario
+    if scenario.goal is None:
+        raise ConfigError(f"scenario {scenario.name} has no [goal]")
+    out = run_folder(args.out, scenario.name)
     tel_path = out / "telemetry.csv"
     tel = open_telemetry(str(tel_path))
     if not args.json:
@@ -89,11 +95,12 @@ def main(args: argparse.Namespace) -> int:
         progress = _Progress(not args.json)
         cfg = MasterConfig(goal=(g["x_m"], g["y_m"]), start=(x0, y0), tolerance_m=g["tolerance_m"],
                            time_limit_s=limit, avoidance=args.avoidance, min_duty=args.min_duty,
-                           give_up_s=args.give_up_s, telemetry=tel, log=progress.log)
+                           give_up_s=args.give_up_s, telemetry=tel, log=progress.log,
+                           controller=args.controller)
         try_realtime_priority()
         try:
             res = run_loop(lambda: run_master(cfg, info["com1"], info["com2"], info["vision"],
-                                              args.baud))
+                                              args.baud, args.pcap))
         finally:
             tel.close()  # type: ignore[union-attr]
     finally:

@@ -28,6 +28,23 @@ def draw_world(ax, scenario: Scenario) -> None:  # noqa: ANN001
     ax.plot(x0, y0, "ko", label="start")
 
 
+def style(ax, title: str, xlabel: str, ylabel: str, equal: bool = False) -> None:  # noqa: ANN001
+    """Labels, title, grid and legend: every plot of ours looks the same."""
+    if equal:
+        ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+
+
+def save(fig, path) -> None:  # noqa: ANN001
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def trajectory_png(path: str, scenario: Scenario, truth: list[tuple[float, float]],
                    odo: list[tuple[float, float]], ekf: list[tuple[float, float]],
                    collisions: list[tuple[float, float]], title: str) -> None:
@@ -41,12 +58,5 @@ def trajectory_png(path: str, scenario: Scenario, truth: list[tuple[float, float
         ax.plot(*zip(*ekf, strict=True), "b-", lw=1.2, label="EKF")
     if collisions:
         ax.plot(*zip(*collisions, strict=True), "rx", ms=12, mew=3, label="collision")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x (m, east)")
-    ax.set_ylabel("y (m, north)")
-    ax.set_title(title)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    style(ax, title, "x (m, east)", "y (m, north)", equal=True)
+    save(fig, path)

@@ -190,7 +190,11 @@ class SerialTransport(Transport):
         super().__init__()
         self.name = url
         try:
-            self._ser = serial.serial_for_url(url, baudrate=baud, timeout=0, write_timeout=2.0)
+            try:
+                self._ser = serial.serial_for_url(url, baudrate=baud, timeout=0,
+                                                  write_timeout=2.0)
+            except NotImplementedError:  # rfc2217:// has no write timeout
+                self._ser = serial.serial_for_url(url, baudrate=baud, timeout=0)
         except (serial.SerialException, ValueError, OSError) as e:
             raise LinkError(f"cannot open {url}: {_reason(e)}", port=url) from e
         self.paced = (not _is_real_uart(url)) if paced is None else paced

@@ -13,6 +13,7 @@ import asyncio
 import heapq
 import itertools
 import time
+from collections.abc import Callable
 
 from ..uart import UartRx, UartTx
 from .clock import Clock
@@ -33,16 +34,24 @@ class WirePort:
         self._wake_fut: asyncio.Future[None] | None = None
         self._writer: asyncio.Task[None] | None = None
         self.bytes_sent = 0
+        # capture hooks: (data, wire-completion times), received and scheduled to send
+        self.on_rx: Callable[[bytes, list[float]], None] | None = None
+        self.on_tx: Callable[[bytes, list[float]], None] | None = None
 
     async def receive(self) -> tuple[bytes, list[float]]:
         data, r = await self.transport.read()
-        return data, self.rx.arrive(len(data), r)
+        times = self.rx.arrive(len(data), r)
+        if self.on_rx is not None:
+            self.on_rx(data, times)
+        return data, times
 
     def send(self, data: bytes, start: float) -> list[float]:
         """Schedule ``data`` to start at ``start``; returns each byte's completion time."""
         times = self.tx.schedule(len(data), start)
         if not self.paced and data:
             times = [max(start, self.tx.busy_until - len(data) * self.t_byte)] * len(data)
+        if self.on_tx is not None:
+            self.on_tx(data, times)
         for b, t in zip(data, times, strict=True):
             heapq.heappush(self._heap, (t, next(self._seq), bytes([b])))
         self._kick()

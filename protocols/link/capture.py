@@ -1,0 +1,118 @@
+"""Writing captures: a pcapng file per run, fed by the rig, the master or the tap.
+
+``CaptureFile.record(port, direction, data, times)`` takes bytes with their
+wire-completion times (the loop's clock: time.monotonic() in real time) and
+writes one packet per frame as soon as the frame is complete (format:
+``protocols.capture``, docs/capture.md).  ``CapturingTransport`` wraps any
+transport of the master's side: bytes written are stamped with their estimated
+completion (write time + (k+1) T_byte), bytes read with their read time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from typing import IO
+
+from ..capture import (
+    PORTS,
+    TO_BOARD,
+    TO_PC104,
+    Packet,
+    Segmenter,
+    encode_epb,
+    encode_idb,
+    encode_shb,
+)
+from ..errors import ConfigError
+from ..uart import UartTx
+from .transport import Chunk, Transport
+
+DESCRIPTIONS = {"com1": "COM1: board I (PWM and encoders)",
+                "com2": "COM2: board II (compass and position)"}
+
+
+class CaptureFile:
+    def __init__(self, path: str, ports: tuple[str, ...] = ("com1", "com2"),
+                 app: str = "pc104-hil") -> None:
+        try:
+            self._f: IO[bytes] | None = open(path, "wb")  # noqa: SIM115
+        except OSError as e:
+            raise ConfigError(f"capture file {path}: {e.strerror}") from None
+        self.path = path
+        loop_now = _loop_time()
+        self.offset_ns = time.time_ns() - int(round(loop_now * 1e9))
+        self.ports = list(ports)
+        self._iface = {p: i for i, p in enumerate(self.ports)}
+        self._seg = {(p, d): Segmenter(PORTS[p], d) for p in self.ports
+                     for d in (TO_BOARD, TO_PC104)}
+        self._f.write(encode_shb(self.offset_ns, app))
+        for p in self.ports:
+            self._f.write(encode_idb(p, DESCRIPTIONS.get(p, p)))
+        self.packets = 0
+        self._unflushed = 0
+
+    def record(self, port: str, direction: int, data: bytes, times: list[float]) -> None:
+        if self._f is None or not data:
+            return
+        for pkt in self._seg[(port, direction)].feed(data, times):
+            self._write(port, pkt)
+
+    def _write(self, port: str, pkt: Packet) -> None:
+        assert self._f is not None
+        self._f.write(encode_epb(self._iface[port], pkt, self.offset_ns))
+        self.packets += 1
+        self._unflushed += 1
+        if self._unflushed >= 64:
+            self._f.flush()
+            self._unflushed = 0
+
+    def close(self) -> None:
+        if self._f is None:
+            return
+        for (port, _d), seg in self._seg.items():
+            for pkt in seg.flush():
+                self._write(port, pkt)
+        self._f.close()
+        self._f = None
+
+
+def _loop_time() -> float:
+    try:
+        return asyncio.get_running_loop().time()
+    except RuntimeError:
+        return time.monotonic()
+
+
+class CapturingTransport(Transport):
+    """The master's side of a port, every byte recorded on its way."""
+
+    def __init__(self, inner: Transport, capture: CaptureFile, port: str,
+                 baud: int = 9600) -> None:
+        super().__init__()
+        self.inner = inner
+        self.capture = capture
+        self.port = port
+        self.name = inner.name
+        self.paced = inner.paced
+        self._tx = UartTx(baud, True)
+
+    async def read(self) -> Chunk:
+        data, t = await self.inner.read()
+        self.capture.record(self.port, TO_PC104, data, [t] * len(data))
+        return data, t
+
+    def read_nowait(self) -> list[Chunk]:
+        chunks = self.inner.read_nowait()
+        for data, t in chunks:
+            self.capture.record(self.port, TO_PC104, data, [t] * len(data))
+        return chunks
+
+    def write(self, data: bytes) -> None:
+        self.inner.write(data)
+        now = _loop_time()
+        self.capture.record(self.port, TO_BOARD, data, self._tx.schedule(len(data), now))
+
+    def close(self) -> None:
+        self.inner.close()
+        self.closed = True

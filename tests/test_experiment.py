@@ -1,0 +1,114 @@
+"""hil experiment (issue 8, parts 4 and 5): deterministic runs, workers, Dask, reports."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tools.cli import main as cli_main
+from tools.experiment import Case, run_case, run_cases
+from tools.experiments import EXPERIMENTS
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _strip(r):
+    return {k: v for k, v in r.items() if k not in ("wall_s",)}
+
+
+def test_a_virtual_run_is_deterministic_for_a_seed_and_differs_between_seeds():
+    a, b = run_case(Case("x", "ir-free", 4, controller="ir-nav")), run_case(
+        Case("x", "ir-free", 4, controller="ir-nav"))
+    assert a["error"] == "" and a["goal_reached"]
+    assert _strip(a) == _strip(b)
+    c = run_case(Case("x", "ir-free", 5, controller="ir-nav"))
+    assert c["path_length_m"] != a["path_length_m"]
+    # virtual time: far faster than the robot's own time
+    assert a["wall_s"] < a["sim_s"]
+
+
+def test_workers_give_the_same_results_in_the_same_order():
+    cases = [Case(f"c{s}", "ir-free", s, controller="ir-nav") for s in (1, 2, 3)]
+    one = run_cases(cases, workers=1)
+    two = run_cases(cases, workers=2)
+    assert [r["label"] for r in two] == ["c1", "c2", "c3"]
+    assert [_strip(r) for r in one] == [_strip(r) for r in two]
+
+
+def test_a_failed_run_is_a_result_not_a_crash():
+    r = run_case(Case("bad", "no-such-scenario", 1))
+    assert r["error"] and "no-such-scenario" in r["error"]
+
+
+def test_dask_cluster_on_loopback_runs_the_same_cases():
+    distributed = pytest.importorskip("distributed")
+    cases = [Case(f"c{s}", "ir-free", s, controller="ir-nav") for s in (1, 2)]
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        got = run_cases(cases, dask=cluster.scheduler_address)
+    assert [_strip(r) for r in got] == [_strip(r) for r in run_cases(cases)]
+
+
+def test_real_time_over_ptys_matches_virtual_time(tmp_path):
+    """--real-time runs the same case over ptys on the real clock: the same goal, a path
+    within a few percent (real time is not bit-identical: the host's timing differs)."""
+    sc = tmp_path / "short.toml"
+    sc.write_text('[scenario]\nname = "short"\nduration_s = 20.0\n[robot]\n'
+                  'start = { x_m = 0.0, y_m = 0.0, theta_deg = 0.0 }\n'
+                  '[goal]\nx_m = 0.8\ny_m = 0.3\ntolerance_m = 0.10\n')
+    virt = run_case(Case("v", str(sc), 2, controller="it2-it2"))
+    real = run_case(Case("r", str(sc), 2, controller="it2-it2", real_time=True))
+    assert virt["error"] == "" and real["error"] == ""
+    assert virt["goal_reached"] and real["goal_reached"]
+    assert real["wall_s"] >= real["time_s"] * 0.99  # it really ran on the real clock
+    assert real["path_length_m"] == pytest.approx(virt["path_length_m"], rel=0.05)
+
+
+def test_unknown_experiment_lists_the_known_ones(capsys):
+    assert cli_main(["experiment", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown experiment 'nope'" in err
+    for name in ("choomuang-table5", "it2-vs-t1", "adaptive-line", "ir-navigation"):
+        assert name in err
+    assert set(EXPERIMENTS) == {"choomuang-table5", "it2-vs-t1", "adaptive-line",
+                                "ir-navigation"}
+
+
+def test_hil_experiment_writes_a_report_with_claim_verdict_and_plots(tmp_path):
+    out = tmp_path / "rep"
+    p = subprocess.run([sys.executable, "-m", "tools.cli", "experiment", "ir-navigation",
+                        "--seeds", "1", "--workers", "2", "--out", str(out), "--json"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=240)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout)
+    assert summary["runs"] == 3 and summary["failed_runs"] == 0
+    assert summary["supported"] is True
+    # progress on stderr: one line per finished run when not on a terminal
+    assert p.stderr.count("ir-navigation: ") >= 3
+    md = (out / "report.md").read_text()
+    assert "## The paper's claim" in md and "Verdict" in md and "**supported**" in md
+    pngs = sorted(x.name for x in out.glob("*.png"))
+    assert pngs == ["ir-free_paths.png", "ir-obstacles_paths.png"]
+    for name in pngs:
+        assert f"![{name}]({name})" in md
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    results = json.loads((out / "results.json").read_text())
+    assert len(results) == 3 and all(r["collisions"] == 0 for r in results)
+
+
+@pytest.mark.parametrize("name", ["choomuang-table5", "it2-vs-t1", "adaptive-line"])
+def test_every_report_states_a_verdict_from_results(name, tmp_path):
+    """The report functions on one seed of real results (the slow part is shared with the
+    CLI test above; these take 5-30 s each)."""
+    exp = EXPERIMENTS[name]
+    results = run_cases(exp.cases([1], False), workers=2)
+    assert all(r["error"] == "" for r in results), [r["error"] for r in results]
+    rep = exp.report(results, tmp_path)
+    assert rep.supported in (True, False)
+    assert "Verdict" in rep.markdown
+    assert rep.figures and all((tmp_path / f).exists() for f in rep.figures)
