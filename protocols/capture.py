@@ -273,3 +273,32 @@ def read_pcapng(buf: bytes) -> Capture:
                 t = ticks * (2.0 ** -(r & 0x7F) if r & 0x80 else 10.0 ** -r) - offset_ns * 1e-9
             packets.append(Packet(t, data[1], data[2], data[3], bytes(data[4:])))
     return Capture(packets, interfaces, offset_ns)
+
+
+def describe(p: Packet) -> tuple[str, dict[str, int]]:
+    """What a packet is, and its fields (decoded even when its CHK is bad)."""
+    if p.kind == REQUEST:
+        return f"request '{chr(p.data[0])}'", {}
+    if p.kind in (STRAY, PARTIAL):
+        return KIND_NAMES[p.kind], {}
+    try:
+        if p.port == 1:
+            if p.direction == TO_BOARD:
+                return "command", board1.Command.decode(p.data, verify=False).fields()
+            return "reply", board1.Reply.decode(p.data, verify=False).fields()
+        if p.direction == TO_PC104:
+            r = board2.Reply.decode(p.data, verify=False)
+            return r.kind, r.fields()
+    except Exception:  # noqa: BLE001 - a capture may hold anything: show it undecoded
+        pass
+    return "undecodable", {}
+
+
+def format_packet(p: Packet, t0: float = 0.0, raw: bool = False) -> str:
+    """One line: time, port, direction, what, fields (or hex), checksum state."""
+    what, fields = describe(p)
+    arrow = "PC104>board" if p.direction == TO_BOARD else "board>PC104"
+    body = p.data.hex(" ") if raw or not fields else " ".join(f"{k}={v}"
+                                                               for k, v in fields.items())
+    chk = {FRAME_OK: "CHK ok", FRAME_BAD: "CHK BAD"}.get(p.kind, "")
+    return f"{p.t - t0:12.6f}  {p.port_name.upper()}  {arrow}  {what:<12s} {body}  {chk}".rstrip()

@@ -15,7 +15,8 @@ from collections.abc import Sequence
 from protocols.errors import ConfigError, HilError, LinkError
 
 SUBCOMMANDS = ["tools.cmd_bench", "tools.cmd_rig", "tools.cmd_master", "tools.cmd_run",
-               "tools.cmd_conform", "tools.cmd_experiment"]
+               "tools.cmd_conform", "tools.cmd_experiment", "tools.cmd_tap",
+               "tools.cmd_replay"]
 
 
 class UsageError(Exception):

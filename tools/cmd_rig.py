@@ -21,6 +21,7 @@ from protocols.link.rfc2217 import Rfc2217Server
 from sim import load_scenario
 
 from .cli import nonneg_float, positive_int
+from .links import check_links_dir, make_links, remove_links
 
 
 def fw_latency(text: str) -> tuple[float, float]:
@@ -102,22 +103,12 @@ def rig_config(args: argparse.Namespace, **extra) -> RigConfig:
                      fault_log=log, **extra)
 
 
-def _check_writable_dir(d: str, what: str) -> None:
-    path = Path(d)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ConfigError(f"{what} {d}: {e.strerror}") from None
-    if not os.access(path, os.W_OK | os.X_OK):
-        raise ConfigError(f"{what} {d}: not writable")
-
-
 def main(args: argparse.Namespace) -> int:
     if args.can:
         from .can_cli import rig_main
         return rig_main(args)
     if args.links:
-        _check_writable_dir(args.links, "--links")
+        check_links_dir(args.links)
     if args.truth:
         try:
             Path(args.truth).open("a").close()
@@ -148,14 +139,7 @@ async def serve(cfg: RigConfig, links: str | None, duration: float,
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     try:
-        if links:
-            for name in ("com1", "com2", "vision"):
-                if name in rig.paths and not rig.paths[name].startswith(("memory:", "socket:")):
-                    link = Path(links) / name
-                    with contextlib.suppress(FileNotFoundError):
-                        link.unlink()
-                    link.symlink_to(rig.paths[name])
-                    made.append(link)
+        made = make_links(links, {n: rig.paths.get(n) for n in ("com1", "com2", "vision")})
         ready: dict[str, Any] = {"com1": rig.paths["com1"], "com2": rig.paths["com2"],
                                  "vision": rig.paths.get("vision"), "pid": os.getpid()}
         if rfc2217 is not None:
@@ -179,9 +163,7 @@ async def serve(cfg: RigConfig, links: str | None, duration: float,
         for srv in servers:
             srv.stop()
         await rig.stop()
-        for link in made:
-            with contextlib.suppress(OSError):
-                link.unlink()
+        remove_links(made)
         if cfg.fault_log is not None:
             cfg.fault_log.close()
     return 0

@@ -56,10 +56,12 @@ class CaptureFile:
         if self._f is None or not data:
             return
         for pkt in self._seg[(port, direction)].feed(data, times):
-            self._write(port, pkt)
+            self.write(port, pkt)
 
-    def _write(self, port: str, pkt: Packet) -> None:
-        assert self._f is not None
+    def write(self, port: str, pkt: Packet) -> None:
+        """One packet, already cut (the tap segments for its own display)."""
+        if self._f is None:
+            return
         self._f.write(encode_epb(self._iface[port], pkt, self.offset_ns))
         self.packets += 1
         self._unflushed += 1
@@ -72,7 +74,7 @@ class CaptureFile:
             return
         for (port, _d), seg in self._seg.items():
             for pkt in seg.flush():
-                self._write(port, pkt)
+                self.write(port, pkt)
         self._f.close()
         self._f = None
 

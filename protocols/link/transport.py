@@ -35,6 +35,15 @@ class Transport:
         self._queue: asyncio.Queue[Chunk] = asyncio.Queue()
         self._error: LinkError | None = None
         self.closed = False
+        # when set, chunks go to it from the reader callback itself instead of the queue
+        # (the tap forwards in the same loop iteration); read() then only reports failure
+        self.listener: Callable[[bytes, float], None] | None = None
+
+    def _deliver(self, data: bytes, t: float) -> None:
+        if self.listener is not None:
+            self.listener(data, t)
+        else:
+            self._queue.put_nowait((data, t))
 
     async def read(self) -> Chunk:
         """Next chunk of bytes with its read time; LinkError when the port went away."""
@@ -129,7 +138,7 @@ class PtyTransport(Transport):
             self._fail(f"{self.path}: {e.strerror}")
             return
         if data:
-            self._queue.put_nowait((data, self._loop.time()))
+            self._deliver(data, self._loop.time())
 
     def write(self, data: bytes) -> None:
         if self.closed:
@@ -216,14 +225,20 @@ class SerialTransport(Transport):
             self._thread.start()
 
     def _on_readable(self) -> None:
+        # os.read on the (non-blocking) fd pyserial opened: one system call, where
+        # pyserial's read adds an ioctl and a select (about 30 us a wake-up)
         try:
-            data = self._ser.read(max(1, self._ser.in_waiting))
+            data = os.read(self._fd, 4096)  # type: ignore[arg-type]
+            if not data:
+                raise serial.SerialException("device reports readiness to read but returned "
+                                             "no data (device disconnected?)")
+        except BlockingIOError:
+            return
         except (serial.SerialException, OSError) as e:
             self._loop.remove_reader(self._fd)
             self._fail(f"{self.name} went away: {_reason(e)}")
             return
-        if data:
-            self._queue.put_nowait((data, self._loop.time()))
+        self._deliver(data, self._loop.time())
 
     def _reader_thread(self) -> None:
         while not self.closed:
@@ -238,7 +253,7 @@ class SerialTransport(Transport):
             if data:
                 t = time.monotonic()
                 try:
-                    self._loop.call_soon_threadsafe(self._queue.put_nowait, (data, t))
+                    self._loop.call_soon_threadsafe(self._deliver, data, t)
                 except RuntimeError:
                     return
 

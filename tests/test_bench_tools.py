@@ -1,0 +1,148 @@
+"""The bench tools over real ptys (issue 9): the tap, a replay, RFC 2217.
+
+Each test runs real processes (rig, tap or replay, master) on the real clock, for a few
+seconds.  The one timing assertion compares medians of two runs, with a retry."""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from protocols import board1
+from protocols.capture import TO_BOARD, TO_PC104, read_pcapng
+from tests.rigproc import ROOT, HilProcess, RigProcess
+
+pytestmark = pytest.mark.realtime
+GOAL = "1.0,0.3"
+
+
+def master(com1: str, com2: str, *extra: str, limit: float = 2.5) -> dict:
+    p = subprocess.run([sys.executable, "-m", "tools.cli", "master", "--com1", com1, "--com2",
+                        com2, "--goal", GOAL, "--time-limit", str(limit), "--json", *extra],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert p.returncode in (0, 3), p.stderr
+    return json.loads(p.stdout)
+
+
+def streams(path: Path) -> dict:
+    cap = read_pcapng(path.read_bytes())
+    return {(port, d): cap.stream(port, d) for port in (1, 2) for d in (TO_BOARD, TO_PC104)}
+
+
+def test_the_tap_changes_no_byte_and_decodes_every_frame(tmp_path):
+    with RigProcess("--no-vision", "--pcap", str(tmp_path / "rig.pcapng")) as rig, \
+            HilProcess("tap", "--com1", rig.info["com1"], "--com2", rig.info["com2"],
+                       "--pcap", str(tmp_path / "tap.pcapng"), "--status", "0.5") as tap:
+        res = master(tap.info["com1"], tap.info["com2"], "--pcap", str(tmp_path / "m.pcapng"))
+        assert tap.stop() == 0
+        out = tap.proc.stdout.read()
+        err = tap.stderr_text()
+        rig.stop()
+    assert res["com1"]["timeouts"] == 0 and res["com1"]["frames"] > 100
+    a, b, c = (streams(tmp_path / f"{n}.pcapng") for n in ("rig", "tap", "m"))
+    for key in a:
+        assert a[key], key
+        assert a[key] == b[key] == c[key], key  # not a byte changed, either way
+    lines = out.splitlines()
+    cmds = [ln for ln in lines if "COM1  PC104>board  command" in ln]
+    replies = [ln for ln in lines if "COM1  board>PC104  reply" in ln]
+    assert len(cmds) == len(read_pcapng((tmp_path / "m.pcapng").read_bytes()).frames(1, 0))
+    assert all("CHK ok" in ln for ln in cmds + replies)
+    assert all(ln.rstrip().endswith(" ms") for ln in replies[1:])
+    assert any("COM2  board>PC104  all" in ln and "hdg=" in ln for ln in lines)
+    # the live status, per port, and the final one with the same frame count as the master
+    assert "COM1:" in err and "exchange p50" in err
+    final = err.strip().splitlines()[-1]
+    assert f"COM1: {res['com1']['frames'] + 1} frames" in final  # + the final stop's reply
+
+
+def test_the_tap_adds_less_than_half_a_millisecond_per_frame():
+    """Master exchange median through the tap against a direct one, two rigs, same load.
+    Measured here: 0.2-0.3 ms added.  One retry for a host stall."""
+    for _attempt in range(2):
+        with RigProcess("--no-vision") as direct, RigProcess("--no-vision") as tapped, \
+                HilProcess("tap", "--quiet", "--status", "0", "--com1", tapped.info["com1"],
+                           "--com2", tapped.info["com2"]) as tap:
+            d = master(direct.info["com1"], direct.info["com2"], limit=3.0)
+            t = master(tap.info["com1"], tap.info["com2"], limit=3.0)
+        added = [t[p]["exchange_ms_p50"] - d[p]["exchange_ms_p50"] for p in ("com1", "com2")]
+        if max(added) < 0.5:
+            break
+    assert max(added) < 0.5, added
+    assert min(added) > -0.2  # it cannot make the exchange faster
+
+
+def test_a_tap_whose_board_goes_away_says_so_and_exits_non_zero():
+    with RigProcess("--no-vision") as rig, \
+            HilProcess("tap", "--quiet", "--status", "0", "--com1", rig.info["com1"]) as tap:
+        rig.stop(signal.SIGKILL)
+        code = tap.proc.wait(15)
+        err = tap.stderr_text()
+    assert code == 1
+    assert "com1: the board side" in err and "went away" in err
+    assert "Traceback" not in err
+
+
+def test_a_replay_over_ptys_makes_the_master_send_the_same_commands(tmp_path):
+    with RigProcess("--no-vision", "--pcap", str(tmp_path / "rig.pcapng")) as rig:
+        first = master(rig.info["com1"], rig.info["com2"], "--pcap", str(tmp_path / "m1.pcapng"))
+    with HilProcess("replay", str(tmp_path / "rig.pcapng")) as rep:
+        second = master(rep.info["com1"], rep.info["com2"], "--pcap",
+                        str(tmp_path / "m2.pcapng"))
+        code = rep.proc.wait(15)  # it ends by itself once the capture is used up
+        err = rep.stderr_text()
+    assert code == 0, err
+    assert "0 requests differed" in err
+    a, b = streams(tmp_path / "m1.pcapng"), streams(tmp_path / "m2.pcapng")
+    assert a[(1, TO_BOARD)] == b[(1, TO_BOARD)]  # the same commands, byte for byte
+    assert a == b
+    assert second["cycles"] == first["cycles"] and second["ekf"] == first["ekf"]
+    n = len(a[(1, TO_BOARD)]) // board1.COMMAND_LEN
+    assert n > 100
+
+
+def _listening(port: int) -> list[str]:
+    """Local addresses listening on ``port``, from /proc/net/tcp (hex, little-endian)."""
+    out = []
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        addr, p = local.split(":")
+        if int(p, 16) == port and state == "0A":
+            out.append(socket.inet_ntoa(bytes.fromhex(addr)[::-1]))
+    return out
+
+
+def test_rfc2217_serves_the_boards_on_loopback_to_an_unchanged_master():
+    with RigProcess("--no-vision", "--rfc2217", "0") as rig:
+        urls = rig.info["rfc2217"]
+        ports = [int(u.rsplit(":", 1)[1]) for u in (urls["com1"], urls["com2"])]
+        assert all(u.startswith("rfc2217://127.0.0.1:") for u in urls.values())
+        for p in ports:
+            assert _listening(p) == ["127.0.0.1"]
+        res = master(urls["com1"], urls["com2"])
+    assert res["com1"]["frames"] > 100 and res["com2"]["frames"] > 100
+    assert res["com1"]["timeouts"] <= 2 and res["com2"]["timeouts"] <= 2
+    # the board's wire timing still applies: never faster than the wire, plus TCP's latency
+    assert 13.0 <= res["com1"]["exchange_ms_p50"] < 15.0
+    assert 10.7 <= res["com2"]["exchange_ms_p50"] < 12.5
+
+
+def test_rfc2217_on_a_port_in_use_is_a_usage_error():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen(1)
+    try:
+        p = subprocess.run([sys.executable, "-m", "tools.cli", "rig", "--rfc2217",
+                            str(s.getsockname()[1])], cwd=ROOT, capture_output=True, text=True,
+                           timeout=30)
+    finally:
+        s.close()
+    assert p.returncode == 2
+    assert "cannot listen on 127.0.0.1" in p.stderr and "Traceback" not in p.stderr
+    assert p.stdout == ""
