@@ -43,33 +43,40 @@ class Node:
     name = "?"
     node_id = 0
 
+    #: this node's schedule starts ``phase_s`` after t0: real nodes are not synchronised,
+    #: and frames of different nodes due at the same instant would leave as one burst
+    phase_s = 0.0
+
     def __init__(self, sim: Simulator, t0: float) -> None:
         self.sim = sim
         self.t0 = t0
         self.stats = NodeStats()
-        self._sched: dict[str, tuple[float, int]] = {}  # message -> (period, next k)
-        self.add_periodic(cdb.heartbeat_name(self.name), cdb.PERIOD_S["HEARTBEAT"])
+        # message -> (period, next k, start): sent at start + k * period
+        self._sched: dict[str, tuple[float, int, float]] = {}
+        self.add_periodic(cdb.heartbeat_name(self.name), cdb.PERIOD_S["HEARTBEAT"],
+                          offset_s=0.002)
         self.sent_log: list[tuple[float, str]] = []
 
-    def add_periodic(self, msg: str, period: float) -> None:
-        self._sched[msg] = (period, 0)
+    def add_periodic(self, msg: str, period: float, offset_s: float = 0.0) -> None:
+        """``msg`` every ``period`` from t0 + phase_s + offset_s."""
+        self._sched[msg] = (period, 0, self.t0 + self.phase_s + offset_s)
 
     def _at(self, t: float) -> None:
         self.sim.advance_to(max(0.0, t - self.t0))
 
     def next_deadline(self) -> float | None:
-        return min(self.t0 + k * p for p, k in self._sched.values())
+        return min(s + k * p for p, k, s in self._sched.values())
 
     def handle_timer(self, now: float) -> Out:
         out: Out = []
-        for msg, (p, k) in sorted(self._sched.items()):
-            t = self.t0 + k * p
+        for msg, (p, k, s) in sorted(self._sched.items()):
+            t = s + k * p
             if t <= now + 1e-12:
                 self._at(t)
                 fields = self.fields(msg, t)
                 out.append(cdb.encode(msg, fields))
                 self.sent_log.append((t, msg))
-                self._sched[msg] = (p, k + 1)
+                self._sched[msg] = (p, k + 1, s)
         self.stats.frames_out += len(out)
         return out
 
@@ -151,12 +158,13 @@ class NavNode(Node):
     """Dead reckoning on the module itself: encoder distance, gyro heading."""
 
     name = "NAV"
+    phase_s = 0.005
     node_id = cdb.NODES["NAV"]
 
     def __init__(self, sim: Simulator, t0: float) -> None:
         super().__init__(sim, t0)
         self.add_periodic("NAV_POSE", cdb.PERIOD_S["NAV_POSE"])
-        self.add_periodic("NAV_RATE", cdb.PERIOD_S["NAV_RATE"])
+        self.add_periodic("NAV_RATE", cdb.PERIOD_S["NAV_RATE"], offset_s=0.001)
         x0, y0, th0 = sim.scenario.start
         self.x, self.y, self.theta = x0, y0, th0
         self._last_counts: tuple[int, int] | None = None
@@ -199,12 +207,13 @@ class NavNode(Node):
 
 class SonarNode(Node):
     name = "SONAR"
+    phase_s = 0.011
     node_id = cdb.NODES["SONAR"]
 
     def __init__(self, sim: Simulator, t0: float) -> None:
         super().__init__(sim, t0)
         self.add_periodic("SONAR_A", cdb.PERIOD_S["SONAR_A"])
-        self.add_periodic("SONAR_B", cdb.PERIOD_S["SONAR_B"])
+        self.add_periodic("SONAR_B", cdb.PERIOD_S["SONAR_B"], offset_s=0.001)
 
     def fields(self, msg: str, t: float) -> dict:
         if msg in ("SONAR_A", "SONAR_B"):

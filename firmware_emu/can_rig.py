@@ -15,7 +15,7 @@ from typing import Any
 import can
 
 from protocols.link import Clock
-from protocols.link.canbus import CanPort, MemoryCanBus, PythonCanPort
+from protocols.link.canbus import CanGateway, CanPort, MemoryCanBus, PythonCanPort
 from protocols.link.clock import Waker, cancel_and_wait
 from sim import Scenario, Simulator
 
@@ -78,12 +78,12 @@ class CanRig:
         self._ports: list[CanPort] = []
         self._tasks: list[asyncio.Task] = []
         self._writer: Any = None
-        self._notifier: can.Notifier | None = None
-        self._log_bus: can.BusABC | None = None
+        self._gateway: CanGateway | None = None
 
     def port(self, name: str) -> CanPort:
         """A port on the rig's bus for somebody else (the master, a test)."""
-        if self.memory is not None:
+        if self.cfg.bus == "memory":
+            assert self.memory is not None
             p: CanPort = self.memory.port(name)
         else:
             p = PythonCanPort(can.Bus(interface=self.cfg.bus, channel=self.cfg.channel,
@@ -95,20 +95,21 @@ class CanRig:
         cfg = self.cfg
         self.t0 = self.clock.now()
         self.sim = Simulator(cfg.scenario, seed=cfg.seed)
-        if cfg.bus == "memory":
-            self.memory = MemoryCanBus()
+        # the nodes share an in-process bus; on python-can it is joined to the real bus by
+        # one gateway port, which also sees every frame there is to log
+        self.memory = MemoryCanBus()
+        if cfg.bus != "memory":
+            self._gateway = CanGateway(self.memory, PythonCanPort(
+                can.Bus(interface=cfg.bus, channel=cfg.channel, receive_own_messages=False),
+                "RIG"))
         if cfg.log:
             self._writer = open_writer(cfg.log)
-            if self.memory is not None:
-                self.memory.loggers.append(self._writer)
-            else:
-                self._log_bus = can.Bus(interface=cfg.bus, channel=cfg.channel)
-                self._notifier = can.Notifier(self._log_bus, [self._writer])
+            self.memory.loggers.append(self._writer)
         self._node_tasks: dict[str, asyncio.Task] = {}
         for node in (DriveNode(self.sim, self.t0, watchdog=cfg.watchdog),
                      NavNode(self.sim, self.t0), SonarNode(self.sim, self.t0)):
             self.nodes[node.name] = node
-            runner = CanNodeRunner(node, self.port(node.name), self.clock)
+            runner = CanNodeRunner(node, self.memory.port(node.name), self.clock)
             task = asyncio.ensure_future(runner.run())
             self._node_tasks[node.name] = task
             self._tasks.append(task)
@@ -121,9 +122,7 @@ class CanRig:
         await cancel_and_wait(self._tasks)
         for p in self._ports:
             p.close()
-        if self._notifier is not None:
-            self._notifier.stop()
-        if self._log_bus is not None:
-            self._log_bus.shutdown()
+        if self._gateway is not None:
+            await self._gateway.close()
         if self._writer is not None:
             self._writer.stop()

@@ -47,12 +47,15 @@ def test_periods_exact_in_virtual_time():
     by_id: dict[int, list[float]] = {}
     for t, fid, _ in frames:
         by_id.setdefault(fid, []).append(t - t0)
-    expect = {0x181: 0.020, 0x201: 0.020, 0x202: 0.020, 0x301: 0.100, 0x302: 0.100,
-              0x702: 0.5, 0x703: 0.5, 0x704: 0.5}
+    # (period, first frame after t0): the nodes are not in phase (DRIVE 0, NAV 5 ms, SONAR
+    # 11 ms; a node's second frame 1 ms after its first, its heartbeat 2 ms after)
+    expect = {0x181: (0.020, 0.0), 0x201: (0.020, 0.005), 0x202: (0.020, 0.006),
+              0x301: (0.100, 0.011), 0x302: (0.100, 0.012), 0x702: (0.5, 0.002),
+              0x703: (0.5, 0.007), 0x704: (0.5, 0.013)}
     assert set(by_id) == set(expect)
-    for fid, period in expect.items():
+    for fid, (period, first) in expect.items():
         ts = by_id[fid]
-        assert ts[0] == pytest.approx(0.0, abs=1e-9)
+        assert ts[0] == pytest.approx(first, abs=1e-9), hex(fid)
         assert np.diff(ts) == pytest.approx(period, abs=1e-9), hex(fid)
 
 

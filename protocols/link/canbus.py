@@ -44,14 +44,18 @@ class MemoryCanBus:
     def __init__(self) -> None:
         self.ports: list[MemoryCanPort] = []
         self.loggers: list[Any] = []
+        self.taps: list[Any] = []  # f(src, t, fid, data) for every frame (a gateway)
 
     def port(self, name: str) -> MemoryCanPort:
         p = MemoryCanPort(self, name)
         self.ports.append(p)
         return p
 
-    def deliver(self, src: MemoryCanPort, fid: int, data: bytes) -> None:
-        t = asyncio.get_running_loop().time()
+    def deliver(self, src: MemoryCanPort, fid: int, data: bytes, t: float | None = None) -> None:
+        if t is None:
+            t = asyncio.get_running_loop().time()
+        for tap in self.taps:
+            tap(src, t, fid, data)
         for p in self.ports:
             if p is not src and not p.closed:
                 p._queue.put_nowait((t, fid, data))
@@ -75,6 +79,38 @@ class MemoryCanPort(CanPort):
 
     def close(self) -> None:
         self.closed = True
+
+
+class CanGateway:
+    """Joins an in-process bus to a python-can bus through ONE port (one reader thread):
+    frames sent on the memory bus go out on python-can, frames from python-can are
+    delivered on the memory bus with their bus time.  The rig's nodes share it, so a frame
+    wakes one reader thread of the rig instead of one per node."""
+
+    def __init__(self, memory: MemoryCanBus, external: PythonCanPort) -> None:
+        self.memory = memory
+        self.external = external
+        self.port = memory.port(f"{external.name}-gateway")  # no spaces: a log channel name
+        memory.taps.append(self._out)
+        self._task = asyncio.ensure_future(self._in())
+
+    def _out(self, src: MemoryCanPort, t: float, fid: int, data: bytes) -> None:
+        if src is not self.port:
+            self.external.send(fid, data)
+
+    async def _in(self) -> None:
+        while True:
+            t, fid, data = await self.external.recv()
+            self.port.sent += 1
+            self.memory.deliver(self.port, fid, data, t)
+
+    async def close(self) -> None:
+        self._task.cancel()
+        try:
+            await self._task
+        except (asyncio.CancelledError, Exception):  # noqa: BLE001
+            pass
+        self.external.close()
 
 
 class PythonCanPort(CanPort):
