@@ -89,3 +89,20 @@ def test_conform_cli_usage_and_report():
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith(("PASS", "FAIL", "SKIP"))]
     assert len(lines) == 4 and all("ICD3." in ln and "measured" in ln for ln in lines)
     assert p.stdout.strip().endswith("4 passed, 0 failed, 0 skipped")
+
+
+def test_can_nodes_conform_to_icd_section_6_and_a_broken_watchdog_fails_only_its_clause():
+    """ICD section 6 against our CAN rig on python-can's virtual bus (in this process), then
+    against a rig whose drive has no watchdog: exactly ICD6.watchdog fails."""
+    from tools.conform_can import CAN_CLAUSES, InProcessRig, run_can_suite
+    with InProcessRig("conform-test-ok"):
+        good = run_can_suite("virtual", "conform-test-ok", simulator=True)
+    assert [o.id for o in good] == [c[0] for c in CAN_CLAUSES]
+    assert [o.id for o in good if o.status != "pass"] == [], [
+        (o.id, o.figure, o.detail) for o in good if o.status != "pass"]
+    with InProcessRig("conform-test-nowd", watchdog=False):
+        bad = run_can_suite("virtual", "conform-test-nowd", simulator=True,
+                            only=["ICD6.watchdog", "ICD6.drive-cmd", "ICD6.periods"])
+    assert {o.id: o.status for o in bad} == {"ICD6.watchdog": "fail", "ICD6.drive-cmd": "pass",
+                                            "ICD6.periods": "pass"}
+    assert "never set" in bad[[o.id for o in bad].index("ICD6.watchdog")].figure
