@@ -49,8 +49,12 @@ class Odometry:
         self.b = track_m
 
     def step(self, dR: float, dL: float) -> None:
-        self.x = f(self.x, np.array([dR, dL]), self.b)
-        self.x[2] = wrap(self.x[2])
+        # eq. 12 in plain floats: a 3-vector does not pay numpy's per-call overhead
+        x, y, th = float(self.x[0]), float(self.x[1]), float(self.x[2])
+        dD = (dR + dL) / 2
+        dth = (dR - dL) / self.b
+        phi = th + dth / 2
+        self.x = np.array([x + dD * math.cos(phi), y + dD * math.sin(phi), wrap(th + dth)])
 
 
 class PaperEKF(ExtendedKalmanFilter):
@@ -69,6 +73,7 @@ class PaperEKF(ExtendedKalmanFilter):
         self.count_var = count_m ** 2 / 12  # encoder quantisation
         self.R_full = np.diag([sigma_xy_m ** 2, sigma_xy_m ** 2, sigma_theta_rad ** 2])
         self._u = np.zeros(2)
+        self._by_rows: dict[tuple[int, ...], tuple] = {}  # H, R, Hx, residual per row set
 
     def predict_x(self, u: np.ndarray | int = 0) -> None:  # type: ignore[override]
         self.x = f(self.x, self._u, self.b)
@@ -86,19 +91,29 @@ class PaperEKF(ExtendedKalmanFilter):
 
     def correct(self, x_m: float | None, y_m: float | None, theta_rad: float | None) -> None:
         """Update with whichever measurements are valid (None: skipped, not fed in)."""
-        rows = [i for i, v in enumerate((x_m, y_m, theta_rad)) if v is not None]
+        vals = (x_m, y_m, theta_rad)
+        rows = tuple(i for i, v in enumerate(vals) if v is not None)
         if not rows:
             return
-        z = np.array([(x_m, y_m, theta_rad)[i] for i in rows], dtype=float)
-        H = np.eye(3)[rows]
+        z = np.array([vals[i] for i in rows], dtype=float)
+        cached = self._by_rows.get(rows)
+        if cached is None:
+            cached = self._by_rows[rows] = self._measurement_model(rows)
+        H_of, Hx, R, residual = cached
+        self.update(z, H_of, Hx, R=R, residual=residual)
+        self.x[2] = wrap(self.x[2])
+
+    def _measurement_model(self, rows: tuple[int, ...]) -> tuple:
+        """H (the rows of I), R, h(x) and the residual for one set of valid measurements;
+        built once per set (three at most matter: all, no heading, no position)."""
+        H = np.eye(3)[list(rows)]
         R = self.R_full[np.ix_(rows, rows)]
+        heading = rows.index(2) if 2 in rows else None
 
         def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             y = a - b
-            for j, i in enumerate(rows):
-                if i == 2:
-                    y[j] = wrap(y[j])
+            if heading is not None:
+                y[heading] = wrap(y[heading])
             return y
 
-        self.update(z, lambda _x: H, lambda x: H @ x, R=R, residual=residual)
-        self.x[2] = wrap(self.x[2])
+        return (lambda _x: H), (lambda x: H @ x), R, residual

@@ -82,6 +82,22 @@ class SetBank:
             self.fall = np.where(self.d > self.c, self.d - self.c, 1.0)
         self.has_rise = np.isfinite(self.a) & (self.b > self.a)
         self.has_fall = np.isfinite(self.d) & (self.d > self.c)
+        # the same numbers as Python floats, for the scalar path
+        self._py = list(zip(self.a.tolist(), self.b.tolist(), self.c.tolist(), self.d.tolist(),
+                            self.rise.tolist(), self.fall.tolist(), self.has_rise.tolist(),
+                            self.has_fall.tolist(), strict=True))
+
+    def scalar(self, x: float) -> list[float]:
+        """``self(x)`` for one float, in plain Python: the same formulas, without numpy's
+        per-call overhead (a control cycle evaluates one input; tested equal to the array
+        path)."""
+        out = []
+        for a, b, c, d, rise, fall, has_rise, has_fall in self._py:
+            up = (x - a) / rise if has_rise else (1.0 if x >= b else 0.0)
+            down = (d - x) / fall if has_fall else (1.0 if x <= c else 0.0)
+            m = up if up < down else down
+            out.append(0.0 if m < 0.0 else (1.0 if m > 1.0 else m))
+        return out
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
@@ -123,6 +139,18 @@ class RuleTable:
         self.row_bank, self.col_bank = SetBank(self.rows), SetBank(self.cols)
         self._ri = np.array([self.row_bank.names.index(r) for r, _, _ in self.rules])
         self._ci = np.array([self.col_bank.names.index(c) for _, c, _ in self.rules])
+        self._py_rules = list(zip(self._ri.tolist(), self._ci.tolist(), self._centres.tolist(),
+                                  strict=True))
+
+    def defuzz_scalar(self, mu_row: list[float], mu_col: list[float]) -> float:
+        """``defuzz(strengths(...))`` for one input pair, in plain Python (eq. 23)."""
+        num = den = 0.0
+        for ri, ci, centre in self._py_rules:
+            a, b = mu_row[ri], mu_col[ci]
+            w = a if a < b else b
+            num += centre * w
+            den += w
+        return num / den if den > 0 else 0.0
 
     def strengths(self, mu_row: np.ndarray, mu_col: np.ndarray) -> np.ndarray:
         """Firing strength of every rule (min of its two antecedents): (n_rules, ...)."""
@@ -183,6 +211,12 @@ class ChoomuangFLC:
 
     def __call__(self, theta_error_deg: np.ndarray | float, d_error_m: np.ndarray | float
                  ) -> tuple[np.ndarray, np.ndarray]:
+        if np.ndim(theta_error_deg) == 0 and np.ndim(d_error_m) == 0:
+            th_s = min(max(float(theta_error_deg), -90.0), 90.0)
+            d_s = min(max(float(d_error_m), 0.0), 5.0)
+            mu_d, mu_th = self.right.row_bank.scalar(d_s), self.right.col_bank.scalar(th_s)
+            return (np.float64(self.right.defuzz_scalar(mu_d, mu_th)),
+                    np.float64(self.left.defuzz_scalar(mu_d, mu_th)))
         th = np.clip(theta_error_deg, -90.0, 90.0)
         d = np.clip(d_error_m, 0.0, 5.0)
         mu_d, mu_th = self.right.row_bank(d), self.right.col_bank(th)  # shared by both tables

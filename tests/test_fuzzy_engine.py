@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import skfuzzy as fuzz
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from master.fuzzy import (
     DIST_MF,
@@ -159,3 +161,15 @@ def test_interval_type2_agrees_with_pyit2fls_on_a_grid(fou):
         ours = it2(d, a)
         ref = _pyit2fls_reference(it2, [d, a])
         assert np.max(np.abs(ours - ref)) < 1e-6
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-200, 200, allow_nan=False), st.floats(-2, 8, allow_nan=False))
+def test_scalar_path_is_the_array_path(th, d):
+    """The control cycle calls the Choomuang controller with one input pair, through the
+    plain-Python path; it gives the array path's outputs (to summation order)."""
+    flc = ChoomuangFLC()
+    a = flc(th, d)
+    b = flc(np.array([th]), np.array([d]))
+    assert float(a[0]) == pytest.approx(float(b[0][0]), abs=1e-9)
+    assert float(a[1]) == pytest.approx(float(b[1][0]), abs=1e-9)

@@ -24,7 +24,7 @@ from collections.abc import Awaitable, Callable
 from typing import Any, TypeVar
 
 T = TypeVar("T")
-DEFAULT_SPIN_S = float(os.environ.get("HIL_SPIN_US", "200")) / 1e6
+DEFAULT_SPIN_S = float(os.environ.get("HIL_SPIN_US", "50")) / 1e6
 
 
 class _VirtualSelector(selectors.SelectSelector):

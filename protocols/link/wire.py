@@ -31,8 +31,9 @@ class WirePort:
         self.clock = clock or Clock()
         self._heap: list[tuple[float, int, bytes]] = []
         self._seq = itertools.count()
-        self._wake_fut: asyncio.Future[None] | None = None
-        self._writer: asyncio.Task[None] | None = None
+        self._timer: asyncio.TimerHandle | None = None
+        self._timer_t = 0.0
+        self._virtual: bool | None = None
         self.bytes_sent = 0
         # capture hooks: (data, wire-completion times), received and scheduled to send
         self.on_rx: Callable[[bytes, list[float]], None] | None = None
@@ -54,59 +55,55 @@ class WirePort:
             self.on_tx(data, times)
         for b, t in zip(data, times, strict=True):
             heapq.heappush(self._heap, (t, next(self._seq), bytes([b])))
-        self._kick()
+        self._arm()
         return times
 
-    def _kick(self) -> None:
-        if self._writer is None or self._writer.done():
-            self._writer = asyncio.get_running_loop().create_task(self._write_loop())
-        if self._wake_fut is not None:
-            _resolve(self._wake_fut)
-
-    async def _write_loop(self) -> None:
+    # The transmitter is a chain of timer callbacks, not a task: one TimerHandle per byte
+    # time, no future or coroutine switch (per byte, that was most of the rig's CPU).
+    def _arm(self) -> None:
+        if not self._heap:
+            return
+        t = self._heap[0][0]
+        if self._timer is not None:
+            if self._timer_t <= t:
+                return  # already due no later than the earliest byte
+            self._timer.cancel()
         loop = asyncio.get_running_loop()
-        virtual = getattr(loop, "virtual", False)
-        spin = 0.0 if virtual else self.clock.spin_s
-        while True:
-            if not self._heap:
-                self._wake_fut = loop.create_future()
-                await self._wake_fut
-                continue
+        if self._virtual is None:
+            self._virtual = bool(getattr(loop, "virtual", False))
+        wake = t if self._virtual else t - self.clock.spin_s
+        self._timer_t = t
+        self._timer = loop.call_at(wake, self._fire)
+
+    def _fire(self) -> None:
+        self._timer = None
+        if not self._heap:
+            return
+        loop = asyncio.get_running_loop()
+        if not self._virtual:
             t = self._heap[0][0]
-            if loop.time() < t - spin:
-                # one future, resolved by the timer or by send() (an earlier byte)
-                fut = self._wake_fut = loop.create_future()
-                handle = loop.call_at(t - spin, _resolve, fut)
-                try:
-                    await fut
-                finally:
-                    handle.cancel()
-                continue
-            if not virtual:
-                while time.monotonic() < t:
-                    pass
-            now = loop.time()
-            chunk = bytearray()
-            while self._heap and self._heap[0][0] <= now:
-                chunk += heapq.heappop(self._heap)[2]
+            while time.monotonic() < t:  # the last spin_s: never early, and on time
+                pass
+        now = loop.time()
+        chunk = bytearray()
+        while self._heap and self._heap[0][0] <= now:
+            chunk += heapq.heappop(self._heap)[2]
+        if chunk:
             try:
                 self.transport.write(bytes(chunk))
                 self.bytes_sent += len(chunk)
             except ConnectionError:
                 self._heap.clear()
                 return
+        self._arm()
 
     def stop(self) -> None:
-        """Stop the transmit task (pending bytes are dropped); the transport stays open."""
-        if self._writer is not None:
-            self._writer.cancel()
-            self._writer = None
+        """Drop the pending bytes and the timer; the transport stays open."""
+        self._heap.clear()
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
 
     def close(self) -> None:
         self.stop()
         self.transport.close()
-
-
-def _resolve(fut: asyncio.Future[None]) -> None:
-    if not fut.done():
-        fut.set_result(None)
