@@ -29,7 +29,7 @@ from protocols.capture import (
     Segmenter,
 )
 from protocols.errors import HilError, LinkError
-from protocols.link.capture import CaptureFile
+from protocols.link.capture import CaptureFile, read_times
 from protocols.link.transport import Transport
 from protocols.uart import UartTx
 
@@ -114,7 +114,7 @@ class TapPort:
             self._fail(TapError(f"{self.name}: the master side ({self.master.name}) went "
                                 f"away: {e}"))
             return
-        self._packets(TO_PC104, data, [t] * len(data))
+        self._packets(TO_PC104, data, read_times(len(data), t, self._tx.t_byte))
 
     def _fail(self, e: TapError) -> None:
         if not self.failed.done():

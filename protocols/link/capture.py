@@ -86,6 +86,13 @@ def _loop_time() -> float:
         return time.monotonic()
 
 
+def read_times(n: int, t: float, t_byte: float) -> list[float]:
+    """Wire-completion estimates for ``n`` bytes read together at ``t``: they cannot have
+    completed closer than T_byte apart, so a late reader's chunk is spread back from ``t``
+    (stamping all at ``t`` made a reader's stall look like a gap inside a frame)."""
+    return [t - (n - 1 - k) * t_byte for k in range(n)]
+
+
 class CapturingTransport(Transport):
     """The master's side of a port, every byte recorded on its way."""
 
@@ -101,13 +108,14 @@ class CapturingTransport(Transport):
 
     async def read(self) -> Chunk:
         data, t = await self.inner.read()
-        self.capture.record(self.port, TO_PC104, data, [t] * len(data))
+        self.capture.record(self.port, TO_PC104, data, read_times(len(data), t, self._tx.t_byte))
         return data, t
 
     def read_nowait(self) -> list[Chunk]:
         chunks = self.inner.read_nowait()
         for data, t in chunks:
-            self.capture.record(self.port, TO_PC104, data, [t] * len(data))
+            self.capture.record(self.port, TO_PC104, data,
+                                read_times(len(data), t, self._tx.t_byte))
         return chunks
 
     def write(self, data: bytes) -> None:
