@@ -44,6 +44,7 @@ class RigConfig:
     fault_log: IO[str] | None = None
     vision: bool = True
     pcap: str | None = None  # capture file (pcapng), one interface per port
+    coalesce: bool = False  # memory links: each reply written whole at its last byte's time
     ir: bool = False  # keep the nine IR rangers on (read in process: the ICD has no IR board)
     watchdog: bool = True
     pacing: bool = True  # negative control: False writes replies at once (breaks ICD 1)
@@ -107,7 +108,8 @@ class Rig:
                 tr = pty
                 self.paths[name] = pty.path
             self._transports.append(tr)
-            wire = WirePort(tr, cfg.baud, paced=None if cfg.pacing else False, clock=self.clock)
+            wire = WirePort(tr, cfg.baud, paced=None if cfg.pacing else False, clock=self.clock,
+                            coalesce=cfg.coalesce and cfg.transport == "memory")
             if self.capture is not None:
                 wire.on_rx = functools.partial(self.capture.record, name, TO_BOARD)
                 wire.on_tx = functools.partial(self.capture.record, name, TO_PC104)
@@ -150,7 +152,12 @@ class Rig:
     async def _ticker(self) -> None:
         """Keep the world moving (truth, collisions, vision) when nobody asks."""
         assert self.sim is not None
-        period = 0.025  # 40 Hz: above the 15 Hz stereo rate; truth rows stay at 10 ms
+        # 40 Hz: above the 15 Hz stereo rate, for the truth file and the vision socket;
+        # without them the boards move the world whenever they are asked, and the ticker
+        # only catches up when nobody asks (the simulator's result does not depend on how
+        # its time is cut)
+        watched = self._truth_writer is not None or self.vision is not None
+        period = 0.025 if watched else 0.5
         k = 1
         while True:
             await self.clock.sleep_until(self.t0 + k * period, precise=False)

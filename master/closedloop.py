@@ -52,7 +52,10 @@ def _needs_ir(master_over: dict[str, Any]) -> bool:
 async def _closed_loop(scenario: Scenario, seed: int | None, faults: dict[str, PortFaults],
                        transport: str, master_over: dict[str, Any]) -> LoopRun:
     ir = _needs_ir(master_over)
-    rig = Rig(RigConfig(scenario, seed=seed, transport=transport, faults=faults, ir=ir))
+    # in memory, nobody watches a reply's bytes in between: write each one whole at its
+    # last byte's wire time (the fault injector works on whole replies before that)
+    rig = Rig(RigConfig(scenario, seed=seed, transport=transport, faults=faults, ir=ir,
+                        coalesce=transport == "memory"))
     await rig.start()
     opened: list[SerialTransport] = []
     try:

@@ -22,7 +22,10 @@ from .transport import Transport
 
 class WirePort:
     def __init__(self, transport: Transport, baud: int = 9600, paced: bool | None = None,
-                 clock: Clock | None = None) -> None:
+                 clock: Clock | None = None, coalesce: bool = False) -> None:
+        """``coalesce``: write each reply in one piece when its last byte completes, instead
+        of byte by byte (for in-memory links under the virtual clock, where nobody sees the
+        bytes in between: the frame still ends at its wire time, never earlier)."""
         self.transport = transport
         self.paced = transport.paced if paced is None else paced
         self.rx = UartRx(baud, self.paced)
@@ -34,6 +37,7 @@ class WirePort:
         self._timer: asyncio.TimerHandle | None = None
         self._timer_t = 0.0
         self._virtual: bool | None = None
+        self.coalesce = coalesce
         self.bytes_sent = 0
         # capture hooks: (data, wire-completion times), received and scheduled to send
         self.on_rx: Callable[[bytes, list[float]], None] | None = None
@@ -53,8 +57,11 @@ class WirePort:
             times = [max(start, self.tx.busy_until - len(data) * self.t_byte)] * len(data)
         if self.on_tx is not None:
             self.on_tx(data, times)
-        for b, t in zip(data, times, strict=True):
-            heapq.heappush(self._heap, (t, next(self._seq), bytes([b])))
+        if self.coalesce and data:
+            heapq.heappush(self._heap, (times[-1], next(self._seq), bytes(data)))
+        else:
+            for b, t in zip(data, times, strict=True):
+                heapq.heappush(self._heap, (t, next(self._seq), bytes([b])))
         self._arm()
         return times
 
