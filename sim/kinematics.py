@@ -38,7 +38,7 @@ def lag(w0: np.ndarray, target: np.ndarray, tau: np.ndarray, dt: float,
     d0 = (w0 - target)[..., None]
     w = tgt + d0 * ak
     travel = tgt * dt + d0 * ak1 * (tau[..., None] * (1.0 - a))
-    if stiction > 0:
+    if stiction > 0 and not np.all(target):  # only a wheel told to stop can stick
         w_prev = tgt + d0 * ak1
         stopped = (tgt == 0.0) & (np.abs(w_prev) < stiction)
         w = np.where(stopped | ((tgt == 0.0) & (np.abs(w) < stiction)), 0.0, w)

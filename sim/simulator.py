@@ -292,7 +292,9 @@ class Simulator:
     def _in_patch(self, kind: str) -> bool:
         return bool(self._patch_hits(kind))
 
-    def _window_mask(self, what: str, steps: np.ndarray) -> np.ndarray:
+    def _window_mask(self, what: str, steps: np.ndarray) -> np.ndarray | bool:
+        if not self.windows:
+            return False  # broadcasts like an all-False mask
         m = np.zeros(len(steps), dtype=bool)
         tk = steps * self.dt
         for name, a, b in self.windows:

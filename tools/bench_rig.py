@@ -39,6 +39,13 @@ def poll(com1: str, com2: str, seconds: float, progress: bool, busy: bool = True
         t_k = t0 + k * 0.02
         while time.monotonic() < t_k:
             time.sleep(max(0.0, t_k - time.monotonic() - 0.001))
+        for fd in (f1, f2):  # a reply that came after its window is not this cycle's
+            while True:
+                try:
+                    if not os.read(fd, 256):
+                        break
+                except BlockingIOError:
+                    break
         t_req = time.monotonic()
         os.write(f1, STOP)
         os.write(f2, b"A")
