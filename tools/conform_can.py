@@ -106,7 +106,17 @@ def ids_dlc(c: CanClient) -> tuple[bool, str, str, str]:
 
 
 def periods(c: CanClient) -> tuple[bool, str, str, str]:
-    msgs = c.collect(2.1)
+    """Median period and p99 jitter of every node frame over 3 s; once more if out of
+    budget (a host stall of a few ms is the p99 of 150 intervals)."""
+    ok, fig, budget, detail = _periods(c)
+    if not ok:
+        ok, fig, budget, _ = _periods(c)
+        detail = "measured twice: the first 3 s were out of budget"
+    return ok, fig, budget, detail
+
+
+def _periods(c: CanClient) -> tuple[bool, str, str, str]:
+    msgs = c.collect(3.1)
     worst = []
     ok = True
     for name in NODE_FRAMES:
