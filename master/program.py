@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import csv
+import gc
 import math
 import time
 from collections.abc import Callable
@@ -172,6 +173,11 @@ class Master:
         t_start = self.clock.now()
         try:
             await self.startup()
+            # filterpy brought in scipy: a few hundred thousand long-lived objects that
+            # every full collection would walk (measured: a 26 ms stall in the cycle, two
+            # exchanges lost). Freeze them out of the collector's sight before the loop.
+            gc.collect()
+            gc.freeze()
             result = await self._loop()
         except LinkError as e:
             await self.send_stop()

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import json
 import os
 import signal
@@ -93,6 +94,8 @@ async def serve(args: argparse.Namespace, per_port: dict) -> int:  # noqa: ANN00
             t.close()
         raise
     log = lambda m: print(f"hil replay: {m}", file=sys.stderr, flush=True)  # noqa: E731
+    gc.collect()
+    gc.freeze()  # a full collection over everything loaded would stall the forwarding
     runners = {n: ReplayRunner(n, per_port[n], WirePort(trs[n], args.baud), log=log)
                for n in per_port}
     tasks = [asyncio.ensure_future(r.run()) for r in runners.values()]

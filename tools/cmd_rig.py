@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import gc
 import json
 import os
 import signal
@@ -132,6 +133,8 @@ async def serve(cfg: RigConfig, links: str | None, duration: float,
                 rfc2217: tuple[str, int] | None = None) -> int:
     rig = Rig(cfg)
     await rig.start()
+    gc.collect()
+    gc.freeze()  # what is loaded stays: keep it out of the collector's full passes
     servers: list[Rfc2217Server] = []
     made: list[Path] = []
     stop = asyncio.Event()

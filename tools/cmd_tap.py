@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import json
 import os
 import signal
@@ -74,6 +75,8 @@ async def tap(args: argparse.Namespace, ports: dict[str, str]) -> int:
             b.close()
         raise
     masters = {n: PtyTransport() for n in ports}
+    gc.collect()
+    gc.freeze()  # a full collection over everything loaded would stall the forwarding
     loop = asyncio.get_running_loop()
     t0 = loop.time()
 
