@@ -52,8 +52,11 @@ def running(start: np.ndarray, incr: np.ndarray) -> np.ndarray:
     The start value is summed in sequence with the increments, so continuing
     from any intermediate value gives the same bits as one long sum.
     """
-    full = np.concatenate([np.asarray(start, dtype=float)[..., None], incr], axis=-1)
-    return np.cumsum(full, axis=-1)[..., 1:]
+    a = np.array(incr, dtype=float)  # a copy: the first sum folds the start in
+    if a.shape[-1] == 0:
+        return a
+    a[..., 0] = np.asarray(start, dtype=float) + a[..., 0]
+    return np.cumsum(a, axis=-1)
 
 
 def arcs(x0: np.ndarray, y0: np.ndarray, th0: np.ndarray, d_left: np.ndarray,
