@@ -188,6 +188,8 @@ class Master:
         except BaseException:
             await self.send_stop()
             raise
+        finally:
+            gc.unfreeze()  # a worker runs many masters: let the next run's collector see all
         await self.send_stop()
         result.stop_sent = self.stop_sent
         result.time_s = result.t_end - t_start

@@ -14,7 +14,7 @@ import io
 import math
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Any
@@ -244,5 +244,3 @@ def fmt(mean_sd: tuple[float, float], digits: int = 3) -> str:
         return "-"
     return f"{m:.{digits}f} ± {s:.{digits}f}" if s else f"{m:.{digits}f}"
 
-
-Runner = Callable[[Sequence[Case]], list[dict[str, Any]]]
