@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import math
+
 import numpy as np
 
 
@@ -174,9 +176,14 @@ class World:
         """Could any obstacle surface be within ``reach`` of (x, y)?"""
         if not hasattr(self, "_bound"):
             self._bound = self.bound()
+            c, r = self._bound
+            # few obstacles: a plain loop beats numpy's per-call overhead (this runs once
+            # per simulator segment)
+            self._bound_py = list(zip(c[:, 0].tolist(), c[:, 1].tolist(), r.tolist(),
+                                      strict=True)) if len(r) <= 32 else None
+        if self._bound_py is not None:
+            return any(math.hypot(cx - x, cy - y) - r <= reach for cx, cy, r in self._bound_py)
         c, r = self._bound
-        if not len(r):
-            return False
         return bool(np.any(np.hypot(c[:, 0] - x, c[:, 1] - y) - r <= reach))
 
     # -- contacts ---------------------------------------------------------------

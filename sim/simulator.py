@@ -229,10 +229,7 @@ class Simulator:
             delta = dmax * np.sin(2 * np.pi * tk / self.err["delta_period_s"] + self._delta_phase)
             g_l = g_l + delta * dt
             g_r = g_r + delta * dt
-        one = np.ones(1)
-        xs, ys, ths = arcs(self.x * one, self.y * one, self.th * one, g_l[None], g_r[None],
-                           self.track_true * one)
-        xs, ys, ths = xs[0], ys[0], ths[0]
+        xs, ys, ths = arcs(self.x, self.y, self.th, g_l, g_r, np.float64(self.track_true))
         # wheel rotation (encoders count rotation, not ground travel)
         phi_l = running(self.phi[0], travel[0])
         phi_r = running(self.phi[1], travel[1])
