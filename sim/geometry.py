@@ -6,9 +6,8 @@ segments (plus the vertex list for the inside test); walls are segments.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
