@@ -112,3 +112,20 @@ def test_every_report_states_a_verdict_from_results(name, tmp_path):
     assert rep.supported in (True, False)
     assert "Verdict" in rep.markdown
     assert rep.figures and all((tmp_path / f).exists() for f in rep.figures)
+
+
+def test_no_dask_scheduler_is_a_usage_error_and_leaves_no_empty_folder(tmp_path, capsys,
+                                                                       monkeypatch):
+    import tools.experiment as ex
+    from protocols.errors import ConfigError
+
+    def refuse(cases, address):
+        raise ConfigError(f"--dask {address}: no scheduler there (refused)")
+        yield  # a generator, like the real one
+
+    monkeypatch.setattr(ex, "_dask", refuse)
+    out = tmp_path / "report"
+    assert cli_main(["experiment", "ir-navigation", "--seeds", "1", "--quiet", "--dask",
+                     "tcp://127.0.0.1:9", "--out", str(out)]) == 2
+    assert "no scheduler there" in capsys.readouterr().err
+    assert not out.exists()

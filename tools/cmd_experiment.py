@@ -90,6 +90,10 @@ def main(args: argparse.Namespace) -> int:
     w0 = time.perf_counter()
     try:
         results = run_cases(cases, workers=args.workers, dask=args.dask, progress=prog)
+    except ConfigError:
+        if out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # nothing ran (no Dask scheduler there): leave no empty report folder
+        raise
     finally:
         prog.close()
     text = " ".join(sys.argv[2:]) if sys.argv[1:2] == ["experiment"] else exp.name
