@@ -25,7 +25,8 @@ NODE_FRAMES = ("DRIVE_FB", "NAV_POSE", "NAV_RATE", "SONAR_A", "SONAR_B", "HEARTB
                "HEARTBEAT_NAV", "HEARTBEAT_SONAR")
 PERIOD_TOL = 0.02  # median period within 2 % (measured here: 0.1 % on the virtual bus)
 JITTER_SHARE = 0.25  # p99 |interval - period| under a quarter period: a frame nearer the
-# next slot than its own would be ambiguous (measured here: under 1 ms at 20 ms)
+# next slot than its own would be ambiguous (measured here at 20 ms: 0.5-3.4 ms, and 6.2
+# ms once with the whole test suite running beside it, hence the second measurement)
 WATCHDOG_OK_S = 0.085  # no watchdog stop this soon after the last DRIVE_CMD (ICD: 100 ms)
 WATCHDOG_TRIP_S = 0.150  # must be set by then: 100 ms plus one DRIVE_FB period plus slack
 

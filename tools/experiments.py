@@ -71,35 +71,19 @@ def _failures(results: list[dict[str, Any]]) -> str:
     return "\n## Runs that failed\n\n" + "\n".join(lines) + "\n"
 
 
-def _plt():  # noqa: ANN202
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
-def _world(ax, scenario: str) -> None:  # noqa: ANN001
-    from sim import load_scenario
-
-    from .plot import draw_world
-    draw_world(ax, load_scenario(scenario))
-
-
-def style(ax, title: str, xlabel: str, ylabel: str, equal: bool = False) -> None:  # noqa: ANN001
-    from .plot import style as _style
-    _style(ax, title, xlabel, ylabel, equal)
-
-
-def save(fig, path: Path) -> None:  # noqa: ANN001
-    from .plot import save as _save
-    _save(fig, path)
+def _plot():  # noqa: ANN202
+    """tools.plot (matplotlib, Agg), imported only when a report draws: the command line
+    imports this module to list the experiments."""
+    from . import plot
+    return plot
 
 
 def _paths_png(path: Path, scenario: str, runs: list[dict[str, Any]], title: str,
                key: Callable[[dict[str, Any]], str]) -> None:
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 5.5), dpi=110)
-    _world(ax, scenario)
+    from sim import load_scenario
+    P = _plot()
+    fig, ax = P.plt.subplots(figsize=(7, 5.5), dpi=110)
+    P.draw_world(ax, load_scenario(scenario))
     colours: dict[str, str] = {}
     for r in runs:
         k = key(r)
@@ -107,8 +91,8 @@ def _paths_png(path: Path, scenario: str, runs: list[dict[str, Any]], title: str
         c = colours.setdefault(k, f"C{len(colours)}")
         ax.plot(r["truth"]["x"], r["truth"]["y"], color=c, lw=1.2, alpha=0.8,
                 label=k if first else None)
-    style(ax, title, "x (m)", "y (m)", equal=True)
-    save(fig, path)
+    P.style(ax, title, "x (m)", "y (m)", equal=True)
+    P.save(fig, path)
 
 
 def _verdict(ok: bool | None) -> str:
@@ -158,8 +142,8 @@ def table5_report(results: list[dict[str, Any]], out: Path) -> Report:
     # the error over the whole run, not only at the paper's first 2 s
     final = [(r["final_error_odometry_m"], r["final_error_ekf_m"]) for r in ok]
     fig = out / "table5_errors.png"
-    plt = _plt()
-    f, axes = plt.subplots(1, 3, figsize=(12, 3.8), dpi=110, sharey=True)
+    P = _plot()
+    f, axes = P.plt.subplots(1, 3, figsize=(12, 3.8), dpi=110, sharey=True)
     for m, ax in zip((1, 2, 3), axes, strict=True):
         runs = [r for r in ok if r["group"] == f"map{m}"]
         ts = [row[0] for row in TABLE5[m]]
@@ -174,7 +158,7 @@ def table5_report(results: list[dict[str, Any]], out: Path) -> Report:
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("position error (mm)")
     axes[0].legend(fontsize=8)
-    save(f, fig)
+    P.save(f, fig)
     figs = [fig.name]
     for m in (1, 2, 3):
         runs = [r for r in ok if r["group"] == f"map{m}"]
@@ -245,17 +229,17 @@ def it2_report(results: list[dict[str, Any]], out: Path) -> Report:
                        lambda r: r["controller"])
             figs.append(p.name)
     if ok:
-        plt = _plt()
-        f, axes = plt.subplots(1, len(IT2_RUNS), figsize=(11, 3.6), dpi=110)
+        P = _plot()
+        f, axes = P.plt.subplots(1, len(IT2_RUNS), figsize=(11, 3.6), dpi=110)
         for sc, ax in zip(IT2_RUNS, axes, strict=True):
             for c, col in zip(IT2_CONTROLLERS, ("C0", "C1"), strict=True):
                 r = next((r for r in ok if r["group"] == sc and r["controller"] == c), None)
                 if r:
                     ax.plot(r["trace"]["t"], r["trace"]["omega"], color=col, lw=0.9, label=c)
-            style(ax, f"{sc}: commanded omega (seed {ok[0]['seed']})", "t (s)",
+            P.style(ax, f"{sc}: commanded omega (seed {ok[0]['seed']})", "t (s)",
                   "omega (rad/s)")
         p = out / "omega.png"
-        save(f, p)
+        P.save(f, p)
         figs.append(p.name)
     verdicts = {k: (all(v) if v else None) for k, v in better.items()}
     supported = None if not ok else all(v for v in verdicts.values() if v is not None)
@@ -311,18 +295,18 @@ def adaptive_report(results: list[dict[str, Any]], out: Path) -> Report:
     figs = []
     line_runs = [r for r in ok if r["group"] == "line"]
     if line_runs:
-        plt = _plt()
-        f, ax = plt.subplots(figsize=(8, 3.8), dpi=110)
+        P = _plot()
+        f, ax = P.plt.subplots(figsize=(8, 3.8), dpi=110)
         for r in line_runs:
             c = "C3" if r["controller"] == "non-adaptive" else "C0"
             ax.plot(r["truth"]["t"], 100 * np.asarray(r["truth"]["deviation"]), color=c,
                     lw=0.9, alpha=0.7, label=r["controller"] if r["seed"] == line_runs[0]["seed"]
                     else None)
         ax.axhline(5.0, color="0.4", ls=":", label="5 cm")
-        style(ax, "Tracking y = 100 x from (0, 0) at pi/3, delta_max 0.01 m/s", "t (s)",
+        P.style(ax, "Tracking y = 100 x from (0, 0) at pi/3, delta_max 0.01 m/s", "t (s)",
               "distance of C from the line (cm)")
         p = out / "line_deviation.png"
-        save(f, p)
+        P.save(f, p)
         figs.append(p.name)
     ob_runs = [r for r in ok if r["group"] == "obstacles"]
     if ob_runs:

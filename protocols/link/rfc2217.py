@@ -5,7 +5,8 @@ bridges one client at a time to the board's pty with pyserial's
 ``rfc2217.PortManager`` doing the telnet and COM-port negotiation, as
 pyserial's own ``examples/rfc2217_server.py`` does.  The board still paces its
 bytes on the pty, so the wire timing model applies at the board; TCP adds its
-own latency on top (on loopback, tens of microseconds).  A master elsewhere
+own latency on top (measured on loopback: board I exchanges of 13.4-13.7 ms
+against 13.3 ms on the pty).  A master elsewhere
 opens ``rfc2217://host:port`` with no code change.
 """
 
