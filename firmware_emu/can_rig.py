@@ -94,7 +94,7 @@ class CanRig:
     async def start(self) -> None:
         cfg = self.cfg
         self.t0 = self.clock.now()
-        self.sim = Simulator(cfg.scenario, seed=cfg.seed)
+        self.sim = Simulator(cfg.scenario, seed=cfg.seed, engine="scalar")
         # the nodes share an in-process bus; on python-can it is joined to the real bus by
         # one gateway port, which also sees every frame there is to log
         self.memory = MemoryCanBus()

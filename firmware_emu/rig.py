@@ -85,7 +85,7 @@ class Rig:
         sc = cfg.scenario.replace(**{f"sensors.{s}.enabled": False for s in off})
         if not cfg.vision:
             sc = sc.replace(**{"sensors.stereo.enabled": False})
-        self.sim = Simulator(sc, seed=cfg.seed)
+        self.sim = Simulator(sc, seed=cfg.seed, engine="scalar")
         backend = SimBackend(self.sim, self.t0)
         self.board1 = Board1Core(backend, cfg.fw_latency_s[0], watchdog_enabled=cfg.watchdog,
                                  accept_bad_checksum=cfg.accept_bad_checksum)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
 import construct as cs
@@ -30,10 +31,17 @@ class FrameCodec:
         assert self.plain.sizeof() == length, (name, self.plain.sizeof(), length)
 
     def build_fields(self, fields: dict[str, Any], compiled: bool = True) -> bytes:
-        s = self.compiled if compiled else self.plain
+        """The frame's bytes.  ``compiled``: the compiled body followed by its CHK, the
+        declaration's checksum computed here (construct's compiler does not compile the
+        RawCopy and Checksum wrappers, which then cost more than the body itself: 12-15 us
+        instead of 30); otherwise the plain full declaration.  Both give the same bytes
+        (tested on every field value)."""
         try:
-            return s.build({"body": {"value": fields}})
-        except (cs.ConstructError, TypeError, ValueError, KeyError) as e:
+            if compiled:
+                body = self.body.build(fields)
+                return body + bytes((chk(body),))
+            return self.plain.build({"body": {"value": fields}})
+        except (cs.ConstructError, TypeError, ValueError, KeyError, struct.error) as e:
             raise LocalProtocolError(f"cannot build {self.name} from {fields!r}: {e}") from e
 
     def parse_fields(self, raw: bytes, compiled: bool = True,

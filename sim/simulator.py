@@ -16,6 +16,7 @@ forward, y left.  Wheel speeds are surface speeds, + drives the robot forward
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -60,9 +61,25 @@ class _Readings:
     gyro_fault: bool = False
 
 
+def _stick(w_prev: float, w: float, travel: float, stiction: float) -> tuple[float, float]:
+    """``kinematics.lag``'s stiction rule for one wheel told to stop (target 0): stopped
+    dead once below ``stiction``, and no travel in a step that starts stopped."""
+    stopped = abs(w_prev) < stiction
+    return (0.0 if stopped or abs(w) < stiction else w), (0.0 if stopped else travel)
+
+
 class Simulator:
     def __init__(self, scenario: Scenario, seed: int | None = None,
-                 log_every_steps: int = 10) -> None:
+                 log_every_steps: int = 10, engine: str = "numpy") -> None:
+        """``engine``: how a constant-input segment is computed.  ``numpy`` evaluates the
+        whole segment in array operations (fast for long segments: experiments, Monte
+        Carlo, ``hil bench sim``); ``scalar`` steps in plain Python floats (fast for the
+        few-millisecond segments between two board requests, where numpy's per-call cost
+        dominates).  The two agree to rounding (1e-12 m over a run, the same counts; tested);
+        each one alone is bit-identical however the caller splits its queries."""
+        if engine not in ("numpy", "scalar"):
+            raise ValueError(f"unknown simulator engine {engine!r}: numpy or scalar")
+        self.engine = engine
         self.scenario = scenario
         cfg = scenario.data
         r, e, s = cfg["robot"], cfg["errors"], cfg["sensors"]
@@ -119,7 +136,7 @@ class Simulator:
         self._periods = {name: max(1, round(1.0 / (s[name]["rate_hz"] * self.dt)))
                          for name in ("compass", "stereo", "ir", "sonar", "gyro")}
         self._hist_len = self._periods["gyro"] + 2
-        self._th_hist = np.array([th0])
+        self._th_hist = [th0]
         self._th_hist_end = 0
         self._sample_all(0)
 
@@ -196,7 +213,10 @@ class Simulator:
                 end = min(end, nxt)
             if end <= self.k:
                 end = self.k + 1
-            self._segment(end)
+            if self.engine == "scalar":
+                self._segment_scalar(end)
+            else:
+                self._segment(end)
 
     def _reanchor(self) -> None:
         self._anchor_k = self.k
@@ -255,15 +275,7 @@ class Simulator:
                                      running(self.pos_acc[1], my)[-1]])
         self._pos_lost_now = bool(lost[-1]) if np.ndim(lost) else bool(lost)
         # collisions
-        reach = self.radius + float(np.abs(travel).max(initial=0.0)) * len(j) * 1.5 + 0.01
-        if not self.world.empty and (self._in_contact or self.world.near(self.x, self.y, reach)):
-            clear, who = self.world.clearance(xs, ys)
-            contact = clear < self.radius
-            prev = np.concatenate([[self._in_contact], contact[:-1]])
-            for i in np.nonzero(contact & ~prev)[0]:
-                self.collisions.append(CollisionEvent(float(steps[i] * dt), float(xs[i]),
-                                                      float(ys[i]), self.world.names[who[i]]))
-            self._in_contact = bool(contact[-1])
+        self._contacts(k0, float(np.abs(travel).max(initial=0.0)) * len(j), xs, ys)
         # truth log
         idx = np.nonzero(steps % self.log_every == 0)[0]
         if len(idx):
@@ -274,7 +286,147 @@ class Simulator:
         self.w = w[:, -1].copy()
         self.phi = np.array([phi_l[-1], phi_r[-1]])
         # sensors sampled on their own grids, from the per-step arrays
-        self._sample_in(steps, xs, ys, ths)
+        self._sample_in(k0 + 1, end, xs, ys, ths)
+        self.k = end
+
+    def _contacts(self, k0: int, reach_m: float, xs: Sequence[float],
+                  ys: Sequence[float]) -> None:
+        """Collision events for the steps k0+1.. at poses xs, ys; ``reach_m`` bounds the
+        distance travelled in the segment."""
+        if self.world.empty:
+            return
+        reach = self.radius + reach_m * 1.5 + 0.01
+        if not (self._in_contact or self.world.near(self.x, self.y, reach)):
+            return
+        clear, who = self.world.clearance(xs, ys)
+        contact = clear < self.radius
+        prev = np.concatenate([[self._in_contact], contact[:-1]])
+        for i in np.nonzero(contact & ~prev)[0]:
+            self.collisions.append(CollisionEvent(float((k0 + 1 + i) * self.dt), float(xs[i]),
+                                                  float(ys[i]), self.world.names[who[i]]))
+        self._in_contact = bool(contact[-1])
+
+    def _segment_scalar(self, end: int) -> None:
+        """``_segment`` step by step in plain floats: the same formulas in the same order
+        (``sim.kinematics``), for short segments."""
+        k0, dt = self.k, self.dt
+        n = end - k0
+        cfg, err = self.cfg, self.err
+        stiction = cfg["stiction_m_s"]
+        (inp_l, inp_r), (w0_l, w0_r) = self._inputs, self._anchor_w.tolist()
+        tg_l, tg_r = inp_l.target_m_s, inp_r.target_m_s
+        tau_l, tau_r = self._tau(inp_l), self._tau(inp_r)
+        a_l, a_r = math.exp(-dt / tau_l), math.exp(-dt / tau_r)
+        d0_l, d0_r = w0_l - tg_l, w0_r - tg_r
+        c_l, c_r = tau_l * (1.0 - a_l), tau_r * (1.0 - a_r)
+        stick_l = stiction > 0 and tg_l == 0.0
+        stick_r = stiction > 0 and tg_r == 0.0
+        sig = err["slip_sigma"]
+        sl0, sr0 = self._anchor_slip
+        if sig > 0:
+            ns_l = self._slip_l.get(k0, end).tolist()
+            ns_r = self._slip_r.get(k0, end).tolist()
+        scale_l, scale_r, track = self.scale_l, self.scale_r, self.track_true
+        dmax = err["delta_max_m_s"]
+        if dmax > 0:
+            period = err["delta_period_s"]
+            phase = self._delta_phase
+        ps = self.sens["position"]
+        pos_on = ps["enabled"]
+        if pos_on:
+            gain0 = 1 + ps["scale_error"]
+            pslip, nz = ps["slip"], ps["noise_m_per_sqrt_m"]
+            if pslip > 0:
+                nsl = self._pos_slip.get(k0, end).tolist()
+            if nz > 0:
+                nx = self._pos_nx.get(k0, end).tolist()
+                ny = self._pos_ny.get(k0, end).tolist()
+            pax, pay = self.pos_acc.tolist()
+        lost_const = self._anchor_lost or self.forced["pos_lost"]
+        lost_win = [(a, b) for name, a, b in self.windows if name == "pos_lost"]
+        x, y, th = self.x, self.y, self.th
+        phl, phr = self.phi.tolist()
+        path = 0.0
+        xs, ys, ths = [0.0] * n, [0.0] * n, [0.0] * n
+        log_every, truth = self.log_every, self.truth
+        ja = k0 - self._anchor_k  # steps since the anchor, before this segment
+        ak_l, ak_r = a_l ** ja, a_r ** ja
+        w_l = w_r = 0.0
+        tmax = 0.0
+        lost = False
+        two_pi = 2.0 * math.pi
+        for i in range(n):
+            k = k0 + 1 + i
+            j = ja + 1 + i
+            ak1_l, ak1_r = ak_l, ak_r  # a**(j-1), the previous step's a**j
+            ak_l, ak_r = a_l ** j, a_r ** j
+            w_l = tg_l + d0_l * ak_l
+            w_r = tg_r + d0_r * ak_r
+            tr_l = tg_l * dt + d0_l * ak1_l * c_l
+            tr_r = tg_r * dt + d0_r * ak1_r * c_r
+            if stick_l:
+                w_l, tr_l = _stick(d0_l * ak1_l, w_l, tr_l, stiction)
+            if stick_r:
+                w_r, tr_r = _stick(d0_r * ak1_r, w_r, tr_r, stiction)
+            tmax = max(tmax, abs(tr_l), abs(tr_r))
+            if sig > 0:
+                s_l = sl0 + abs(ns_l[i]) * sig
+                s_r = sr0 + abs(ns_r[i]) * sig
+            else:
+                s_l, s_r = sl0, sr0
+            g_l = tr_l * scale_l * (1.0 - min(max(s_l, 0.0), 1.0))
+            g_r = tr_r * scale_r * (1.0 - min(max(s_r, 0.0), 1.0))
+            if dmax > 0:
+                delta = dmax * math.sin(2 * math.pi * (k * dt) / period + phase)
+                g_l = g_l + delta * dt
+                g_r = g_r + delta * dt
+            dD = 0.5 * (g_l + g_r)
+            dth = (g_r - g_l) / track
+            th1 = th + dth
+            u = dth / two_pi
+            if u == 0.0:
+                chord = dD
+            else:
+                v = math.pi * u
+                chord = dD * (math.sin(v) / v)
+            ph = th1 - 0.5 * dth
+            x1 = x + chord * math.cos(ph)
+            y1 = y + chord * math.sin(ph)
+            phl += tr_l
+            phr += tr_r
+            dx, dy = x1 - x, y1 - y
+            h = math.hypot(dx, dy)
+            path += h
+            if lost_win:
+                tk = k * dt
+                lost = lost_const or any(a <= tk < b for a, b in lost_win)
+            else:
+                lost = lost_const
+            if pos_on and not lost:
+                gain = gain0 * (1 - pslip * nsl[i]) if pslip > 0 else gain0
+                mx, my = dx * gain, dy * gain
+                if nz > 0:
+                    dist = math.sqrt(h)
+                    mx = mx + nz * dist * nx[i]
+                    my = my + nz * dist * ny[i]
+                pax += mx
+                pay += my
+            elif pos_on:
+                pax += 0.0
+                pay += 0.0
+            x, y, th = x1, y1, th1
+            xs[i], ys[i], ths[i] = x, y, th
+            if k % log_every == 0:
+                truth.append((k * dt, x, y, th))
+        self.path_length_m += path
+        if pos_on:
+            self.pos_acc = np.array([pax, pay])
+        self._pos_lost_now = bool(lost)
+        self._contacts(k0, tmax * n, xs, ys)
+        self.x, self.y, self.th = x, y, th
+        self.w = np.array([w_l, w_r])
+        self.phi = np.array([phl, phr])
+        self._sample_in(k0 + 1, end, xs, ys, ths)
         self.k = end
 
     # -- patches and windows ------------------------------------------------------------
@@ -306,12 +458,13 @@ class Simulator:
         return any(name == what and a <= tk < b for name, a, b in self.windows)
 
     # -- sensors ---------------------------------------------------------------------
-    def _sample_in(self, steps: np.ndarray, xs: np.ndarray, ys: np.ndarray,
-                   ths: np.ndarray) -> None:
-        """Each sensor's latest sample in this segment (only the latest can be read; every
+    def _sample_in(self, k0: int, k1: int, xs: Sequence[float], ys: Sequence[float],
+                   ths: Sequence[float]) -> None:
+        """Each sensor's latest sample in steps k0..k1 (only the latest can be read; every
         sample's noise is indexed by its sample number, so skipping is exact)."""
-        k0, k1 = int(steps[0]), int(steps[-1])
-        self._th_hist = np.concatenate([self._th_hist, ths])[-self._hist_len:]
+        tail = ths[-self._hist_len:]
+        self._th_hist = (self._th_hist + (tail.tolist() if isinstance(tail, np.ndarray)
+                                          else list(tail)))[-self._hist_len:]
         self._th_hist_end = k1
         for name, n in self._periods.items():
             if not self.sens[name]["enabled"]:

@@ -286,3 +286,45 @@ def test_same_seed_same_bytes_in_virtual_time():
         return bytes(out), rig.sim.truth[-1]
 
     assert run(main, virtual=True) == run(main, virtual=True)
+
+
+def test_runner_serves_bytes_written_before_it_started_and_ends_when_the_port_goes():
+    """The runner takes bytes from the reader callback; what was queued before it listened
+    is served too, and a closed far end ends run() with the reason, not a hang."""
+    async def main():
+        emu, user = memory_pair()
+        user.write(b"V")  # before anyone listens
+        runner = BoardRunner("b", Board2Core(FixedSensors()), WirePort(emu, 9600))
+        task = asyncio.ensure_future(runner.run())
+        raw, _ = await _collect(user, 4)
+        user.write(b"H")
+        raw2, _ = await _collect(user, 5)
+        user.close()
+        await asyncio.wait_for(task, 0.1)
+        return raw, raw2, runner
+
+    raw, raw2, runner = run(main, virtual=True)
+    assert raw.hex(" ") == "c5 01 00 3a"
+    assert board2.Reply.decode(raw2).kind == "heading"
+    assert runner.error is not None and "closed" in str(runner.error)
+    assert runner.wire.transport.listener is None  # back to the queue once stopped
+
+
+def test_runner_timers_follow_the_core_deadline_as_bytes_move_it():
+    """A partial frame's 5 ms deadline moves with every byte; the timer follows it, and
+    the drop (CERR) happens 5 ms after the last byte, not after the first."""
+    async def main():
+        core = Board1Core(ScriptedDrive())
+        user, task, _ = await _serve(core)
+        t0 = Clock.now()
+        user.write(b"\xa5")
+        await Clock().sleep(0.004)
+        user.write(b"\x31")  # still partial: the deadline moves from t0 + T + 5 ms (6.04)
+        await Clock().sleep(0.0055)  # to t0 + 4 ms + T + 5 ms (10.04); now t0 + 9.5 ms
+        held = core.stats.timed_out
+        await Clock().sleep(0.001)
+        task.cancel()
+        return t0, held, core.stats.timed_out
+
+    t0, held, after = run(main, virtual=True)
+    assert held == 0 and after == 1

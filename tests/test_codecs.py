@@ -126,6 +126,26 @@ board2_replies = st.one_of(
 )
 
 
+def _both_forms_agree(codec, raw: bytes) -> None:
+    """The fast build (compiled body + CHK) gives the bytes of the full declaration."""
+    fields = codec.parse_fields(raw)
+    assert codec.build_fields(fields, compiled=False) == raw == codec.build_fields(fields)
+
+
+@given(seq=st.integers(0, 15), dir1=bit, dir2=bit, brake=bit, zero=bit, pwm1=u8, pwm2=u8,
+       rseq=st.integers(0, 15), wdt=bit, cerr=bit, enc1=u16, enc2=u16)
+def test_board1_build_forms_agree(rseq, wdt, cerr, enc1, enc2, **f):
+    _both_forms_agree(board1.COMMAND, board1.Command(**f).encode())
+    _both_forms_agree(board1.REPLY, board1.Reply(seq=rseq, wdt=wdt, cerr=cerr, enc1=enc1,
+                                                 enc2=enc2).encode())
+
+
+@given(board2_replies)
+def test_board2_build_forms_agree(r):
+    raw = r.encode()
+    _both_forms_agree(board2.CODECS[raw[0]], raw)
+
+
 @given(board2_replies)
 def test_board2_roundtrip(r):
     raw = r.encode()

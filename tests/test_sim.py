@@ -34,8 +34,19 @@ def bare(**extra) -> dict:
     return raw
 
 
+ENGINE = {"name": "numpy"}
+
+
+@pytest.fixture(autouse=True, params=["numpy", "scalar"])
+def engine(request: pytest.FixtureRequest) -> str:
+    """Every test here runs on both simulator engines (``sim_of`` and the tests that take
+    ``engine`` build their simulators on it)."""
+    ENGINE["name"] = request.param
+    return request.param
+
+
 def sim_of(raw: dict, seed: int | None = None) -> Simulator:
-    return Simulator(parse_scenario(raw, "test"), seed=seed)
+    return Simulator(parse_scenario(raw, "test"), seed=seed, engine=ENGINE["name"])
 
 
 def drive(sim: Simulator, left: float, right: float, seconds: float, t0: float = 0.0) -> None:
@@ -292,20 +303,70 @@ def _scripted(sim: Simulator, chunk_s: float) -> list:
                         sim.read.sonar.tolist(), sim.read.gyro_rad_s]
 
 
-def test_bit_identical_whatever_the_query_pattern():
+def test_bit_identical_whatever_the_query_pattern(engine):
     sc = load_scenario("default")
-    a = _scripted(Simulator(sc), 0.003)
-    b = _scripted(Simulator(sc), 0.05)
-    c = _scripted(Simulator(sc), 0.0171)
+    a = _scripted(Simulator(sc, engine=engine), 0.003)
+    b = _scripted(Simulator(sc, engine=engine), 0.05)
+    c = _scripted(Simulator(sc, engine=engine), 0.0171)
     assert a == b == c
-    assert _scripted(Simulator(sc, seed=99), 0.01) != a
+    assert _scripted(Simulator(sc, seed=99, engine=engine), 0.01) != a
 
 
-def test_batch_equals_single():
+def _everything(engine: str, chunk_s: float) -> Simulator:
+    """Every error model and sensor on, obstacles hit, floor patches crossed, fault windows,
+    and drive, coast and brake (the stiction path) in turn."""
+    sc = load_scenario("choomuang-map3").replace(**{
+        "errors.delta_max_m_s": 0.01, "errors.slip_sigma": 0.02,
+        "sensors.position.slip": 0.05})
+    wall = {"type": "wall", "name": "w", "from_m": [0.79, 1.7], "to_m": [0.79, 2.1]}
+    raw = {**sc.data, "obstacles": [*sc.data["obstacles"], wall], "floor": [
+        {"kind": "slip", "x_m": 0.42, "y_m": 1.998, "radius_m": 0.04, "slip": 0.4},
+        {"kind": "pos_lost", "x_m": 0.5, "y_m": 1.99, "radius_m": 0.03},
+        {"kind": "hdg_invalid", "x_m": 0.56, "y_m": 1.987, "radius_m": 0.02}],
+        "faults": [{"sensor": "pos_lost", "start_s": 1.0, "duration_s": 0.3},
+                   {"sensor": "gyro_fault", "start_s": 2.0, "duration_s": 0.5}]}
+    sim = Simulator(parse_scenario(raw, "test"), seed=4, engine=engine)
+    t = 0.0
+    for k in range(250):
+        mode = ("drive", "drive", "coast", "drive", "brake")[k // 10 % 5]
+        v = 0.12 if mode == "drive" else 0.0
+        sim.set_wheels(k * 0.02, WheelInput(v + 0.01 * (k % 3) * (v > 0), mode),
+                       WheelInput(v, mode))
+        while t < (k + 1) * 0.02 - 1e-12:
+            t = min(t + chunk_s, (k + 1) * 0.02)
+            sim.advance_to(t)
+    return sim
+
+
+def test_the_two_engines_agree():
+    a, b = _everything("numpy", 0.007), _everything("scalar", 0.007)
+    assert len(a.truth) == len(b.truth) > 400
+    assert np.abs(np.array(a.truth) - np.array(b.truth)).max() < 1e-12
+    assert (a.x, a.y, a.th) == pytest.approx((b.x, b.y, b.th), abs=1e-12)
+    assert a.encoder_counts() == b.encoder_counts()
+    assert a.position_counts() == pytest.approx(b.position_counts(), abs=1e-12)
+    assert a.read.compass_deg == b.read.compass_deg
+    assert a.read.sonar.tolist() == pytest.approx(b.read.sonar.tolist(), abs=1e-9)
+    assert a.read.gyro_rad_s == pytest.approx(b.read.gyro_rad_s, abs=1e-9)
+    assert [(c.t_s, c.obstacle) for c in a.collisions] == [
+        (c.t_s, c.obstacle) for c in b.collisions]
+    assert a.collisions  # the run does hit something
+    assert a.path_length_m == pytest.approx(b.path_length_m, rel=1e-12)
+    assert (a.w == b.w).all() or np.abs(a.w - b.w).max() < 1e-12
+    # and the scalar engine too is independent of how the time is chunked
+    assert _everything("scalar", 0.02).truth == b.truth
+
+
+def test_unknown_engine_is_refused():
+    with pytest.raises(ValueError, match="numpy or scalar"):
+        Simulator(load_scenario("default"), engine="numba")
+
+
+def test_batch_equals_single(engine):
     sc = load_scenario("default").replace(**{"errors.delta_max_m_s": 0.01})
     seeds = [5, 6, 7, 8]
     b = BatchSim(sc, seeds)
-    sims = [Simulator(sc, seed=s) for s in seeds]
+    sims = [Simulator(sc, seed=s, engine=engine) for s in seeds]
     for seg in range(60):
         tl, tr = 0.25 + 0.02 * (seg % 4), 0.3
         b.set_targets(np.array([[tl, tr]] * len(seeds)), np.full((len(seeds), 2), 0.02))

@@ -93,7 +93,7 @@ class MemoryTransport(Transport):
             data = self.hook(data)
         peer = self.peer
         if data and peer is not None and not peer.closed:
-            peer._queue.put_nowait((bytes(data), asyncio.get_running_loop().time()))
+            peer._deliver(bytes(data), asyncio.get_running_loop().time())
 
     def close(self) -> None:
         if self.closed:

@@ -45,10 +45,22 @@ class WirePort:
 
     async def receive(self) -> tuple[bytes, list[float]]:
         data, r = await self.transport.read()
+        return data, self.arrive(data, r)
+
+    def arrive(self, data: bytes, r: float) -> list[float]:
+        """The wire-completion times of ``data``, read at ``r`` (the receive model)."""
         times = self.rx.arrive(len(data), r)
         if self.on_rx is not None:
             self.on_rx(data, times)
-        return data, times
+        return times
+
+    def listen(self, callback: Callable[[bytes, list[float]], None] | None) -> None:
+        """Have ``callback(data, times)`` called from the transport's reader callback itself,
+        instead of queueing chunks for ``receive()`` (``None``: back to the queue)."""
+        if callback is None:
+            self.transport.listener = None
+            return
+        self.transport.listener = lambda data, r: callback(data, self.arrive(data, r))
 
     def send(self, data: bytes, start: float) -> list[float]:
         """Schedule ``data`` to start at ``start``; returns each byte's completion time."""
