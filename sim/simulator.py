@@ -129,6 +129,7 @@ class Simulator:
         self.read = _Readings()
         self.collisions: list[CollisionEvent] = []
         self._in_contact = False
+        self._clear_budget = 0.0  # travel left before a contact is possible (m)
         self.log_every = log_every_steps
         self.truth: list[tuple[float, float, float, float]] = [(0.0, x0, y0, th0)]
         self.late_inputs = 0
@@ -256,7 +257,8 @@ class Simulator:
         # position sensor under the wheel-axis centre, world aligned
         dx = np.diff(np.concatenate([[self.x], xs]))
         dy = np.diff(np.concatenate([[self.y], ys]))
-        self.path_length_m += float(np.hypot(dx, dy).sum())
+        seg_path = float(np.hypot(dx, dy).sum())
+        self.path_length_m += seg_path
         ps = self.sens["position"]
         lost = self._window_mask("pos_lost", steps) | self._anchor_lost | self.forced["pos_lost"]
         if ps["enabled"]:
@@ -275,7 +277,7 @@ class Simulator:
                                      running(self.pos_acc[1], my)[-1]])
         self._pos_lost_now = bool(lost[-1]) if np.ndim(lost) else bool(lost)
         # collisions
-        self._contacts(k0, float(np.abs(travel).max(initial=0.0)) * len(j), xs, ys)
+        self._contacts(k0, seg_path, xs, ys)
         # truth log
         idx = np.nonzero(steps % self.log_every == 0)[0]
         if len(idx):
@@ -289,14 +291,20 @@ class Simulator:
         self._sample_in(k0 + 1, end, xs, ys, ths)
         self.k = end
 
-    def _contacts(self, k0: int, reach_m: float, xs: Sequence[float],
+    def _contacts(self, k0: int, seg_path_m: float, xs: Sequence[float],
                   ys: Sequence[float]) -> None:
-        """Collision events for the steps k0+1.. at poses xs, ys; ``reach_m`` bounds the
-        distance travelled in the segment."""
+        """Collision events for the steps k0+1.. at poses xs, ys (``seg_path_m``: the
+        distance travelled over them).
+
+        Exact per step wherever a contact is possible, skipped where it is not: the
+        clearance at a reference point, less the robot's radius, is a budget of travel in
+        which the body cannot reach any surface (no point of the path is farther from the
+        reference than the path length since it).  Only when a segment would use the budget
+        up are its steps checked, and the reference moves to its end."""
         if self.world.empty:
             return
-        reach = self.radius + reach_m * 1.5 + 0.01
-        if not (self._in_contact or self.world.near(self.x, self.y, reach)):
+        self._clear_budget -= seg_path_m
+        if not self._in_contact and self._clear_budget > 1e-9:
             return
         clear, who = self.world.clearance(xs, ys)
         contact = clear < self.radius
@@ -305,6 +313,7 @@ class Simulator:
             self.collisions.append(CollisionEvent(float((k0 + 1 + i) * self.dt), float(xs[i]),
                                                   float(ys[i]), self.world.names[who[i]]))
         self._in_contact = bool(contact[-1])
+        self._clear_budget = float(clear[-1]) - self.radius
 
     def _segment_scalar(self, end: int) -> None:
         """``_segment`` step by step in plain floats: the same formulas in the same order
@@ -352,7 +361,6 @@ class Simulator:
         ja = k0 - self._anchor_k  # steps since the anchor, before this segment
         ak_l, ak_r = a_l ** ja, a_r ** ja
         w_l = w_r = 0.0
-        tmax = 0.0
         lost = False
         two_pi = 2.0 * math.pi
         for i in range(n):
@@ -368,14 +376,14 @@ class Simulator:
                 w_l, tr_l = _stick(d0_l * ak1_l, w_l, tr_l, stiction)
             if stick_r:
                 w_r, tr_r = _stick(d0_r * ak1_r, w_r, tr_r, stiction)
-            tmax = max(tmax, abs(tr_l), abs(tr_r))
             if sig > 0:
                 s_l = sl0 + abs(ns_l[i]) * sig
                 s_r = sr0 + abs(ns_r[i]) * sig
             else:
                 s_l, s_r = sl0, sr0
-            g_l = tr_l * scale_l * (1.0 - min(max(s_l, 0.0), 1.0))
-            g_r = tr_r * scale_r * (1.0 - min(max(s_r, 0.0), 1.0))
+            # np.clip(s, 0, 1), inline
+            g_l = tr_l * scale_l * (1.0 - (0.0 if s_l < 0.0 else 1.0 if s_l > 1.0 else s_l))
+            g_r = tr_r * scale_r * (1.0 - (0.0 if s_r < 0.0 else 1.0 if s_r > 1.0 else s_r))
             if dmax > 0:
                 delta = dmax * math.sin(2 * math.pi * (k * dt) / period + phase)
                 g_l = g_l + delta * dt
@@ -422,7 +430,7 @@ class Simulator:
         if pos_on:
             self.pos_acc = np.array([pax, pay])
         self._pos_lost_now = bool(lost)
-        self._contacts(k0, tmax * n, xs, ys)
+        self._contacts(k0, path, xs, ys)
         self.x, self.y, self.th = x, y, th
         self.w = np.array([w_l, w_r])
         self.phi = np.array([phl, phr])

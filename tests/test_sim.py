@@ -290,6 +290,30 @@ def test_collision_events_with_time_and_place():
     assert 2.5 < ev.t_s < 3.0
 
 
+def test_every_contact_is_found_however_close_the_path_grazes(engine):
+    """Contact checks are skipped while the clearance budget says none is possible; against
+    a brute-force check of every step, no onset is missed or invented, however the robot
+    weaves along the obstacles' edges."""
+    obstacles = [  # set against the weave's crests and troughs, a few mm deep
+        {"type": "wall", "name": "w", "from_m": [0.0, 0.236], "to_m": [3.0, 0.236]},
+        {"type": "circle", "name": "c", "x_m": 1.23, "y_m": -0.358, "radius_m": 0.2},
+        {"type": "polygon", "name": "p", "points_m": [[1.74, -0.45], [1.94, -0.45],
+                                                      [1.94, -0.153], [1.74, -0.153]]}]
+    s = Simulator(parse_scenario({**bare(), "obstacles": obstacles}, "test"), engine=engine,
+                  log_every_steps=1)
+    for k in range(600):  # weave: y swings between about 0.01 and 0.08 m
+        turn = 0.08 * math.cos(k / 20.0)
+        s.set_wheels(k * 0.02, WheelInput(0.25 - turn, "drive"), WheelInput(0.25 + turn, "drive"))
+        s.advance_to((k + 1) * 0.02 - 0.0137 * (k % 2))
+    tr = np.array(s.truth)
+    clear, who = s.world.clearance(tr[:, 1], tr[:, 2])
+    contact = clear < s.radius
+    onsets = np.nonzero(contact[1:] & ~contact[:-1])[0] + 1
+    expected = [(round(tr[i, 0], 9), s.world.names[who[i]]) for i in onsets]
+    assert {n for _, n in expected} == {"w", "c", "p"} and len(expected) >= 6
+    assert [(round(c.t_s, 9), c.obstacle) for c in s.collisions] == expected
+
+
 # -- determinism ------------------------------------------------------------------------
 def _scripted(sim: Simulator, chunk_s: float) -> list:
     t = 0.0
