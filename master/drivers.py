@@ -176,9 +176,12 @@ class Board2Driver(_Driver):
         self._last = (x, y)
 
 
-async def probe(com1: Board1Driver, com2: Board2Driver, tries: int = 3) -> list[str]:
+async def probe(com1: Board1Driver, com2: Board2Driver, tries: int = 3,
+                notes: list[str] | None = None) -> list[str]:
     """Check each port answers like its board: a stop frame on COM1, 'V' on COM2.
-    Returns problems, one line each (empty when both answer correctly)."""
+    Returns problems, one line each (empty when both answer correctly).  A board II of
+    the same major contract version but another minor one is not a problem (minor
+    versions only add): it is said in ``notes``."""
     problems = []
     for _ in range(tries):
         rep, _ = await com1.exchange(board1.Command.stop(seq=0))
@@ -199,9 +202,13 @@ async def probe(com1: Board1Driver, com2: Board2Driver, tries: int = 3) -> list[
     for _ in range(tries):
         rep, _ = await com2.request(board2.REQ_VERSION)
         if rep is not None:
-            if (rep.major, rep.minor) != board2.VERSION:
-                problems.append(f"COM2 board II firmware {rep.major}.{rep.minor}, this master "
-                                f"speaks contract {board2.VERSION[0]}.{board2.VERSION[1]}")
+            theirs, ours = f"{rep.major}.{rep.minor}", "{}.{}".format(*board2.VERSION)
+            if rep.major != board2.VERSION[0]:
+                problems.append(f"COM2 board II speaks contract {theirs}, this master "
+                                f"{ours}: another major version, refused")
+            elif rep.minor != board2.VERSION[1] and notes is not None:
+                notes.append(f"COM2 board II speaks contract {theirs}, this master {ours}: "
+                             f"same major version, going on")
             break
     else:
         s = com2.stats

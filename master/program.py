@@ -146,9 +146,12 @@ class Master:
             pass
 
     async def startup(self) -> float:
-        problems = await probe(self.b1, self.b2)
+        notes: list[str] = []
+        problems = await probe(self.b1, self.b2, notes=notes)
         if problems:
             raise MasterError("; ".join(problems))
+        for n in notes:
+            self.log(n)
         rep, _ = await self.b2.request(board2.REQ_ZERO)
         if rep is None:
             raise MasterError("no reply to 'Z' on COM2 at start")

@@ -262,3 +262,37 @@ def test_master_bad_input_exit_2_before_anything_moves(args, words):
     p = _hil("master", *args, timeout=30)
     assert p.returncode == 2, p.stderr
     assert words in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("version,refused", [((1, 1), False), ((1, 0), False), ((2, 0), True)])
+def test_board2_contract_version_checked_at_start(version, refused):
+    """Same major version: the master goes on and says so (for another minor); another major
+    version: refused at start with the reason, before anything moves."""
+    from master.closedloop import master_config_for
+    from master.program import Master, MasterError
+    from master.vision import SimVision
+    from protocols.link import run
+
+    async def main():
+        sc = load_scenario("default")
+        rig = Rig(RigConfig(sc, transport="memory", vision=False))
+        await rig.start()
+        rig.board2.version = version
+        said: list[str] = []
+        m = Master(master_config_for(sc, log=said.append), rig.user_ends["com1"],
+                   rig.user_ends["com2"], SimVision(rig))
+        try:
+            await m.startup()
+            return said, None, rig.board1.stats.good
+        except MasterError as e:
+            return said, str(e), rig.board1.stats.good
+        finally:
+            await rig.stop()
+
+    said, err, commands = run(main, virtual=True)
+    if refused:
+        assert err is not None and "2.0" in err and "major" in err
+        assert commands <= 3  # only the probe's stop frames reached board I
+    else:
+        assert err is None
+        assert any("1.1" in s and "same major" in s for s in said) == (version == (1, 1))
