@@ -84,11 +84,12 @@ class _Driver:
         self.tr.write(request)
         end = t_req + self.deadline_s
         while True:
-            left = end - loop.time()
-            if left <= 0:
+            if end <= loop.time():
                 break
             try:
-                data, t = await asyncio.wait_for(self.tr.read(), left)
+                # timeout_at, not wait_for: no task wrapped around every read
+                async with asyncio.timeout_at(end):
+                    data, t = await self.tr.read()
             except TimeoutError:
                 break
             self.recent = (self.recent + data)[-64:]
