@@ -8,10 +8,10 @@ the core's deadlines; replies go to the WirePort's absolute transmit schedule.
 
 The runner is callbacks, not coroutines: bytes come from the transport's reader
 callback (``WirePort.listen``), waits and deadlines are loop timers.  Per request
-that is one timer for the frame's completion and none for the core's deadlines
-unless one falls due, where a task woken by a queue, a sleep and a deadline waiter
-took five or six event-loop passes (most of the rig's CPU outside the kernel's
-pty writes and the simulator).
+that is one timer for the frame's completion, and none for the core's deadlines
+unless one falls due.  A task woken by a queue, a sleep and a deadline waiter cost
+more: with both boards polled at 50 Hz the rig went from 23.4 to 18.5 event-loop
+wake-ups per cycle, 16 of them the reply bytes, and from 3.0 to 2.1-2.4 ms of CPU.
 """
 
 from __future__ import annotations
