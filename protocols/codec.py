@@ -33,9 +33,9 @@ class FrameCodec:
     def build_fields(self, fields: dict[str, Any], compiled: bool = True) -> bytes:
         """The frame's bytes.  ``compiled``: the compiled body followed by its CHK, the
         declaration's checksum computed here (construct's compiler does not compile the
-        RawCopy and Checksum wrappers, which then cost more than the body itself: 12-15 us
-        instead of 30); otherwise the plain full declaration.  Both give the same bytes
-        (tested on every field value)."""
+        RawCopy and Checksum wrappers, which then cost more than the body itself: measured
+        11-12 us against 29); otherwise the plain full declaration.  Both give the same
+        bytes (property-tested over the field values)."""
         try:
             if compiled:
                 body = self.body.build(fields)
