@@ -11,7 +11,9 @@ read as int16.
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Coroutine
 from dataclasses import dataclass, field
+from typing import Any
 
 from protocols import board1, board2
 from protocols.events import ChecksumFailed, FrameReceived, StrayBytesDiscarded
@@ -78,20 +80,27 @@ class _Driver:
 
     async def _exchange(self, request: bytes, accept) -> tuple[object | None, float]:
         """Write ``request``; the first accepted frame and the exchange time (ms), or None."""
+        return await self._start(request, accept)
+
+    def _start(self, request: bytes, accept) -> Coroutine[Any, Any, tuple[object | None, float]]:
+        """Write ``request`` now; the returned coroutine waits for the reply.  The master
+        writes to both ports and then awaits both replies, with no task for either: a
+        reply read while the other port was awaited is judged by its read time."""
         self._flush_input()
-        loop = asyncio.get_running_loop()
-        t_req = loop.time()
+        t_req = asyncio.get_running_loop().time()
         self.tr.write(request)
+        return self._reply(t_req, accept)
+
+    async def _reply(self, t_req: float, accept) -> tuple[object | None, float]:
+        loop = asyncio.get_running_loop()
         end = t_req + self.deadline_s
         while True:
-            if end <= loop.time():
+            # read_until: one loop timer for the deadline (wait_for wrapped every read in a
+            # task of its own, asyncio.timeout_at in a Timeout that reschedules itself)
+            chunk = await self.tr.read_until(end)
+            if chunk is None:
                 break
-            try:
-                # timeout_at, not wait_for: no task wrapped around every read
-                async with asyncio.timeout_at(end):
-                    data, t = await self.tr.read()
-            except TimeoutError:
-                break
+            data, t = chunk
             self.recent = (self.recent + data)[-64:]
             for fr in self._count(self.deframer.feed(data, t)):
                 if accept(fr.frame):
@@ -124,7 +133,15 @@ class Board1Driver(_Driver):
         self.right_counts = 0
 
     async def exchange(self, cmd: board1.Command) -> tuple[board1.Reply | None, float]:
-        rep, ms = await self._exchange(cmd.encode(), lambda r: r.seq == cmd.seq)
+        return await self.start(cmd)
+
+    def start(self, cmd: board1.Command) -> Coroutine[Any, Any, tuple[board1.Reply | None,
+                                                                      float]]:
+        """Write ``cmd`` now; await the result for the reply (see ``_start``)."""
+        return self._answer(self._start(cmd.encode(), lambda r: r.seq == cmd.seq))
+
+    async def _answer(self, pending) -> tuple[board1.Reply | None, float]:  # noqa: ANN001
+        rep, ms = await pending
         if rep is not None:
             assert isinstance(rep, board1.Reply)
             self._counts(rep)
@@ -150,6 +167,10 @@ class Board2Driver(_Driver):
         self.y_counts = 0
 
     async def request(self, req: int) -> tuple[board2.Reply | None, float]:
+        return await self.start(req)
+
+    def start(self, req: int) -> Coroutine[Any, Any, tuple[board2.Reply | None, float]]:
+        """Send request byte ``req`` now; await the result for the reply (see ``_start``)."""
         kind = {board2.REQ_ALL: "all", board2.REQ_HEADING: "heading",
                 board2.REQ_POSITION: "position", board2.REQ_ZERO: "zeroed",
                 board2.REQ_VERSION: "version"}[req]
@@ -159,7 +180,10 @@ class Board2Driver(_Driver):
                 self.stats.naks += 1
             return r.kind == kind
 
-        rep, ms = await self._exchange(bytes([req]), accept)
+        return self._answer(self._start(bytes([req]), accept))
+
+    async def _answer(self, pending) -> tuple[board2.Reply | None, float]:  # noqa: ANN001
+        rep, ms = await pending
         if rep is not None and rep.kind in ("all", "position"):  # type: ignore[union-attr]
             self._positions(rep)  # type: ignore[arg-type]
         if rep is not None and rep.kind == "zeroed":  # type: ignore[union-attr]

@@ -231,8 +231,18 @@ class Master:
                 r1, ms1 = await self.b1.exchange(cmd)
                 r2, ms2 = await self.b2.request(board2.REQ_ALL)
             else:
-                (r1, ms1), (r2, ms2) = await asyncio.gather(self.b1.exchange(cmd),
-                                                            self.b2.request(board2.REQ_ALL))
+                # both requests on the wire now, then both replies: no task for either
+                p1 = self.b1.start(cmd)
+                try:
+                    p2 = self.b2.start(board2.REQ_ALL)
+                except BaseException:
+                    p1.close()
+                    raise
+                try:
+                    r1, ms1 = await p1
+                    r2, ms2 = await p2
+                finally:
+                    p2.close()  # not awaited if p1 raised; a no-op once finished
             cycle_ms.append((loop.time() - c0) * 1000)
             w0 = time.perf_counter()
             # -- estimation

@@ -9,6 +9,7 @@ import construct as cs
 
 from .checksum import chk
 from .errors import LocalProtocolError, RemoteProtocolError
+from .plan import plan
 
 
 def framed(body: cs.Construct) -> cs.Construct:
@@ -20,37 +21,64 @@ def framed(body: cs.Construct) -> cs.Construct:
 
 
 class FrameCodec:
-    """One frame type: the plain and the compiled construct forms and field mapping."""
+    """One frame type: its construct declaration (plain and compiled) and its struct plan.
+
+    Three forms give the same bytes and fields (property-tested): ``"fast"``, the struct
+    plan derived from the declaration (``protocols.plan``; construct's compiled form where
+    the body has no plan), ``"compiled"``, construct's compiled body followed by its CHK,
+    and ``"plain"``, the full declaration with its RawCopy and Checksum.
+    """
+
+    FORMS = ("fast", "compiled", "plain")
 
     def __init__(self, name: str, body: cs.Construct, length: int) -> None:
         self.name = name
         self.plain = framed(body)
         self.compiled = self.plain.compile()
         self.body = body.compile()
+        self.fast = plan(body)
         self.length = length
         assert self.plain.sizeof() == length, (name, self.plain.sizeof(), length)
+        assert self.fast is None or self.fast.size == length - 1, name
 
-    def build_fields(self, fields: dict[str, Any], compiled: bool = True) -> bytes:
-        """The frame's bytes.  ``compiled``: the compiled body followed by its CHK, the
-        declaration's checksum computed here (construct's compiler does not compile the
-        RawCopy and Checksum wrappers, which then cost more than the body itself: measured
-        11-12 us against 29); otherwise the plain full declaration.  Both give the same
-        bytes (property-tested over the field values)."""
+    def build_fields(self, fields: dict[str, Any], form: str = "fast") -> bytes:
+        """The frame's bytes.  ``fast`` and ``compiled`` append the CHK computed here:
+        construct's compiler does not compile the RawCopy and Checksum wrappers, which
+        then cost more than the body itself.  Measured per frame (``hil bench codec``):
+        plain 29 us, compiled 11-12 us, fast 1-2 us."""
         try:
-            if compiled:
+            if form == "plain":
+                return self.plain.build({"body": {"value": fields}})
+            if form == "fast" and self.fast is not None:
+                body = self.fast.build(fields)
+            elif form in self.FORMS:
                 body = self.body.build(fields)
-                return body + bytes((chk(body),))
-            return self.plain.build({"body": {"value": fields}})
+            else:
+                raise ValueError(f"unknown form {form!r}; known: {', '.join(self.FORMS)}")
+            return body + bytes((chk(body),))
         except (cs.ConstructError, TypeError, ValueError, KeyError, struct.error) as e:
             raise LocalProtocolError(f"cannot build {self.name} from {fields!r}: {e}") from e
 
-    def parse_fields(self, raw: bytes, compiled: bool = True,
+    def parse_fields(self, raw: bytes, form: str = "fast",
                      verify: bool = True) -> dict[str, Any]:
         """Fields of a whole frame; ``verify=False`` parses the body and ignores CHK."""
-        s = self.compiled if compiled else self.plain
+        if form == "fast" and self.fast is not None:
+            try:
+                # the body is the frame less its last byte (CHK or not), as for construct
+                if len(raw) < self.length:
+                    raise ValueError(f"{len(raw)} bytes, a frame has {self.length}")
+                if verify and chk(raw[:self.length - 1]) != raw[self.length - 1]:
+                    raise ValueError("wrong checksum")
+                return self.fast.parse(raw)
+            except (ValueError, struct.error) as e:
+                raise RemoteProtocolError(f"bad {self.name} frame: {e}",
+                                          data=bytes(raw)) from e
+        if form not in self.FORMS:
+            raise ValueError(f"unknown form {form!r}; known: {', '.join(self.FORMS)}")
+        s = self.plain if form == "plain" else self.compiled
         try:
             v = s.parse(raw).body.value if verify else self.body.parse(raw[:-1])
-        except cs.ConstructError as e:
+        except (cs.ConstructError, struct.error) as e:  # compiled: struct.error when short
             raise RemoteProtocolError(f"bad {self.name} frame: {e}", data=bytes(raw)) from e
         return {k: _plain(val) for k, val in v.items() if not k.startswith("_")}
 

@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 
 from protocols import board1, board2
 from protocols.checksum import chk
-from protocols.errors import LocalProtocolError
+from protocols.codec import FrameCodec
+from protocols.errors import LocalProtocolError, RemoteProtocolError
 from protocols.events import ChecksumFailed, FrameReceived, FrameTimedOut, StrayBytesDiscarded
 
 from .conftest import DATA, SHARED_VECTORS
@@ -92,6 +93,107 @@ def test_out_of_range_fields_are_local_errors():
         board2.Reply(kind="all", hdg=900, x=40000, y=0).encode()
 
 
+ALL_CODECS = [board1.COMMAND, board1.REPLY, *board2.CODECS.values()]
+
+
+def _refusal(call):  # noqa: ANN001, ANN202
+    try:
+        call()
+    except (LocalProtocolError, RemoteProtocolError) as e:
+        return type(e)
+    return None
+
+
+@pytest.mark.parametrize("codec", ALL_CODECS, ids=lambda c: c.name)
+@given(data=st.data())
+@settings(max_examples=150)
+def test_plan_refuses_what_construct_refuses(codec: FrameCodec, data):
+    """Field values out of range, of the wrong type or missing, and frames that are short,
+    have a wrong header or a wrong CHK: the plan accepts exactly what construct accepts."""
+    good = codec.parse_fields(codec.build_fields(_any_fields(codec)), "plain")
+    value = st.one_of(st.integers(-2, 70), st.integers(-70000, 70000), st.booleans(),
+                      st.none(), st.floats(0, 2), st.just("1"))
+    fields = {k: dict(v) if isinstance(v, dict) else v for k, v in good.items()}
+    key = data.draw(st.sampled_from(sorted(fields)))
+    if isinstance(fields[key], dict):
+        sub = data.draw(st.sampled_from(sorted(fields[key]) + ["_reserved"]))
+        if data.draw(st.booleans()):
+            fields[key].pop(sub, None)
+        else:
+            fields[key][sub] = data.draw(value)
+    elif data.draw(st.booleans()):
+        del fields[key]
+    else:
+        fields[key] = data.draw(value)
+    results = {f: _refusal(lambda f=f: codec.build_fields(fields, f)) for f in codec.FORMS}
+    assert len(set(results.values())) == 1, (fields, results)
+    if results["plain"] is None:
+        assert len({codec.build_fields(fields, f) for f in codec.FORMS}) == 1
+    raw = bytearray(codec.build_fields(good))
+    cut = data.draw(st.integers(0, len(raw)))
+    raw = raw[:cut] + bytes(data.draw(st.binary(max_size=3)))
+    if data.draw(st.booleans()) and raw:
+        raw[data.draw(st.integers(0, len(raw) - 1))] ^= 1 << data.draw(st.integers(0, 7))
+    for verify in (True, False):
+        results = {f: _refusal(lambda f=f, v=verify: codec.parse_fields(bytes(raw), f, v))
+                   for f in codec.FORMS}
+        assert len(set(results.values())) == 1, (raw.hex(), verify, results)
+        if results["plain"] is None:
+            parsed = [codec.parse_fields(bytes(raw), f, verify) for f in codec.FORMS]
+            assert parsed[0] == parsed[1] == parsed[2], (raw.hex(), verify)
+
+
+def _any_fields(codec: FrameCodec) -> dict:
+    st_ = {"pos_lost": False, "hdg_invalid": True}
+    return {"board1_command": {"ctrl": {"seq": 5, "zero": True, "brake": False, "dir2": True,
+                                        "dir1": False}, "pwm1": 7, "pwm2": 200},
+            "board1_reply": {"stat": {"seq": 9, "cerr": True, "wdt": False}, "enc1": 1,
+                             "enc2": 65535},
+            "board2_all": {"hdg": 1, "x": -5, "y": 5, "stat": st_},
+            "board2_heading": {"hdg": 3599, "stat": st_},
+            "board2_position": {"x": 32767, "y": -32768, "stat": st_},
+            "board2_zeroed": {"stat": st_}, "board2_version": {"major": 1, "minor": 0},
+            "board2_nak": {"byte": 0x41}}[codec.name]
+
+
+@pytest.mark.parametrize("codec", ALL_CODECS, ids=lambda c: c.name)
+def test_every_form_refuses_a_wrong_header_and_an_overfull_bit_field(codec: FrameCodec):
+    raw = bytearray(codec.build_fields(_any_fields(codec)))
+    raw[0] ^= 0x01
+    for form in codec.FORMS:
+        with pytest.raises(RemoteProtocolError):
+            codec.parse_fields(bytes(raw), form, verify=False)
+    fields = _any_fields(codec)
+    reserved = {"board1_reply": 2, "board2_all": 6, "board2_heading": 6,
+                "board2_position": 6, "board2_zeroed": 6}  # width of the reserved bits
+    for k in [k for k, v in fields.items() if isinstance(v, dict)]:
+        if codec.name not in reserved:
+            continue
+        width = reserved[codec.name]
+        for v in (1 << width, -1):
+            bad = {**fields, k: {**fields[k], "_reserved": v}}
+            for form in codec.FORMS:
+                with pytest.raises(LocalProtocolError):
+                    codec.build_fields(bad, form)
+
+
+def test_unknown_codec_form_is_refused():
+    with pytest.raises(LocalProtocolError, match="unknown form 'fastest'"):
+        board1.COMMAND.build_fields(_any_fields(board1.COMMAND), "fastest")
+    with pytest.raises(ValueError, match="known: fast, compiled, plain"):
+        board1.COMMAND.parse_fields(board1.Command(seq=1).encode(), "fastest")
+
+
+def test_a_body_outside_the_plan_vocabulary_keeps_construct():
+    import construct as cs
+    body = cs.Struct("_h" / cs.Const(b"\x01"), "v" / cs.Int16sl)  # little-endian: no plan
+    codec = FrameCodec("odd", body, 4)
+    assert codec.fast is None
+    raw = codec.build_fields({"v": -2})
+    assert raw == b"\x01\xfe\xff" + bytes([(-(1 + 0xFE + 0xFF)) & 0xFF])
+    assert codec.parse_fields(raw) == {"v": -2}
+
+
 # -- property tests -------------------------------------------------------------
 u8, u16, i16 = st.integers(0, 255), st.integers(0, 65535), st.integers(-32768, 32767)
 bit = st.integers(0, 1)
@@ -127,9 +229,14 @@ board2_replies = st.one_of(
 
 
 def _both_forms_agree(codec, raw: bytes) -> None:
-    """The fast build (compiled body + CHK) gives the bytes of the full declaration."""
-    fields = codec.parse_fields(raw)
-    assert codec.build_fields(fields, compiled=False) == raw == codec.build_fields(fields)
+    """The struct plan and construct's compiled body give the bytes and the fields of the
+    full declaration."""
+    assert codec.fast is not None, codec.name  # every ICD body has a plan
+    fields = codec.parse_fields(raw, "plain")
+    for form in codec.FORMS:
+        assert codec.build_fields(fields, form) == raw, form
+        assert codec.parse_fields(raw, form) == fields, form
+        assert codec.parse_fields(raw, form, verify=False) == fields, form
 
 
 @given(seq=st.integers(0, 15), dir1=bit, dir2=bit, brake=bit, zero=bit, pwm1=u8, pwm2=u8,

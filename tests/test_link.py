@@ -156,6 +156,50 @@ async def test_transport_contract(kind):
             c.close()
 
 
+def test_read_until_counts_a_chunk_by_its_read_time():
+    """A chunk read before the deadline is returned even when its reader comes late (the
+    master awaits COM1 first, then COM2); one read at or after it stays queued; an empty
+    queue gives None at the deadline, not before; a failed port raises."""
+    async def main():
+        loop = asyncio.get_running_loop()
+        a, b = memory_pair()
+        t0 = loop.time()
+        loop.call_at(t0 + 0.005, a.write, b"early")
+        loop.call_at(t0 + 0.010, a.write, b"at")
+        await Clock().sleep_until(t0 + 0.030)
+        early = await b.read_until(t0 + 0.010)
+        at = await b.read_until(t0 + 0.010)
+        later = await b.read_until(t0 + 0.040)
+        nothing = await b.read_until(t0 + 0.050)
+        waited = loop.time() - t0
+        loop.call_at(t0 + 0.060, a.close)
+        try:
+            await b.read_until(t0 + 0.100)
+        except LinkError as e:
+            failed = (loop.time() - t0, str(e))
+        return early, at, later, nothing, waited, failed
+
+    early, at, later, nothing, waited, failed = run(main, virtual=True)
+    assert early[0] == b"early" and at is None and later[0] == b"at" and nothing is None
+    assert waited == pytest.approx(0.050, abs=1e-12)
+    assert failed[0] == pytest.approx(0.060, abs=1e-12) and "closed" in failed[1]
+
+
+def test_two_readers_of_one_transport_both_get_chunks():
+    async def main():
+        a, b = memory_pair()
+        got = await asyncio.gather(b.read(), b.read(), _write_later(a, [b"1", b"2"]))
+        return sorted(c[0] for c in got[:2])
+
+    assert run(main, virtual=True) == [b"1", b"2"]
+
+
+async def _write_later(tr, chunks):  # noqa: ANN001, ANN202
+    for c in chunks:
+        await Clock().sleep(0.001)
+        tr.write(c)
+
+
 @pytest.mark.asyncio
 async def test_pty_user_side_sees_link_error_when_emulator_goes():
     emu = PtyTransport()

@@ -1,4 +1,4 @@
-"""Microseconds per frame to build and to parse every frame type, plain and compiled construct."""
+"""Microseconds per frame to build and to parse every frame type, in each codec form."""
 
 from __future__ import annotations
 
@@ -28,19 +28,19 @@ def samples() -> list[tuple[FrameCodec, dict[str, Any]]]:
 
 
 def measure(number: int) -> dict[str, dict[str, dict[str, float]]]:
-    res: dict[str, dict[str, dict[str, float]]] = {"plain": {"build": {}, "parse": {}},
-                                                   "compiled": {"build": {}, "parse": {}}}
+    res: dict[str, dict[str, dict[str, float]]] = {
+        form: {"build": {}, "parse": {}} for form in FrameCodec.FORMS}
     for codec, fields in samples():
         raw = codec.build_fields(fields)
-        for form, compiled in (("plain", False), ("compiled", True)):
-            b = min(timeit.repeat(lambda c=compiled, k=codec, f=fields: k.build_fields(f, c),
+        for form in FrameCodec.FORMS:
+            b = min(timeit.repeat(lambda f=form, k=codec, v=fields: k.build_fields(v, f),
                                   number=number, repeat=3)) / number * 1e6
-            p = min(timeit.repeat(lambda c=compiled, k=codec, r=raw: k.parse_fields(r, c),
+            p = min(timeit.repeat(lambda f=form, k=codec, r=raw: k.parse_fields(r, f),
                                   number=number, repeat=3)) / number * 1e6
             res[form]["build"][codec.name] = round(b, 2)
             res[form]["parse"][codec.name] = round(p, 2)
-        # the decoders' form: CHK already checked by the deframer, compiled body only
-        p = min(timeit.repeat(lambda k=codec, r=raw: k.parse_fields(r, True, verify=False),
+        # the decoders' form: CHK already checked by the deframer, the body only
+        p = min(timeit.repeat(lambda k=codec, r=raw: k.parse_fields(r, verify=False),
                               number=number, repeat=3)) / number * 1e6
         res.setdefault("decoder", {"parse": {}})["parse"][codec.name] = round(p, 2)
     return res
@@ -53,18 +53,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     res = measure(args.number)
     if args.json:
-        emit_json({"form": "compiled (parse: the deframers' body-only parse)",
-                   "build_us": res["compiled"]["build"], "parse_us": res["decoder"]["parse"],
-                   "compiled_full_parse_us": res["compiled"]["parse"],
+        emit_json({"form": "fast (struct plan; parse: the deframers' body-only parse)",
+                   "build_us": res["fast"]["build"], "parse_us": res["decoder"]["parse"],
+                   "fast_full_parse_us": res["fast"]["parse"],
+                   "compiled_build_us": res["compiled"]["build"],
+                   "compiled_parse_us": res["compiled"]["parse"],
                    "plain_build_us": res["plain"]["build"],
                    "plain_parse_us": res["plain"]["parse"]})
         return 0
     rows = [[name, res["plain"]["build"][name], res["compiled"]["build"][name],
-             res["plain"]["parse"][name], res["compiled"]["parse"][name],
+             res["fast"]["build"][name], res["plain"]["parse"][name],
+             res["compiled"]["parse"][name], res["fast"]["parse"][name],
              res["decoder"]["parse"][name]] for name in res["plain"]["build"]]
-    print("construct codecs, microseconds per frame (best of 3)")
-    table(["frame", "build plain", "build compiled", "parse plain", "parse compiled",
-           "parse, decoders"], rows)
-    print("the code builds with the compiled declaration (CHK included) and its deframers, "
-          "having checked CHK by the ICD rule, parse the compiled body only; target < 20 us")
+    print("codecs, microseconds per frame (best of 3): construct plain and compiled, and the "
+          "struct plan derived from the declaration (fast)")
+    table(["frame", "build plain", "build compiled", "build fast", "parse plain",
+           "parse compiled", "parse fast", "parse, decoders"], rows)
+    print("the code builds and parses with the fast form; its deframers, having checked CHK "
+          "by the ICD rule, parse the body only; target < 20 us")
     return 0

@@ -106,10 +106,13 @@ class CapturingTransport(Transport):
         self.paced = inner.paced
         self._tx = UartTx(baud, True)
 
-    async def read(self) -> Chunk:
-        data, t = await self.inner.read()
-        self.capture.record(self.port, TO_PC104, data, read_times(len(data), t, self._tx.t_byte))
-        return data, t
+    async def read_until(self, deadline: float | None) -> Chunk | None:
+        chunk = await self.inner.read_until(deadline)
+        if chunk is not None:
+            data, t = chunk
+            self.capture.record(self.port, TO_PC104, data,
+                                read_times(len(data), t, self._tx.t_byte))
+        return chunk
 
     def read_nowait(self) -> list[Chunk]:
         chunks = self.inner.read_nowait()

@@ -33,9 +33,24 @@ class _VirtualSelector(selectors.SelectSelector):
     def __init__(self) -> None:
         super().__init__()
         self.loop: VirtualTimeLoop | None = None
+        self._polled = False  # any fd registered besides the loop's own wake-up pipe
+
+    def register(self, fileobj: Any, events: int, data: Any = None) -> selectors.SelectorKey:
+        key = super().register(fileobj, events, data)
+        self._polled = len(self.get_map()) > 1
+        return key
+
+    def unregister(self, fileobj: Any) -> selectors.SelectorKey:
+        key = super().unregister(fileobj)
+        self._polled = len(self.get_map()) > 1
+        return key
 
     def select(self, timeout: float | None = None) -> list[Any]:
-        ready = super().select(0)
+        # With only the loop's wake-up pipe registered (in-memory links), a zero-timeout
+        # poll finds nothing that matters: call_soon_threadsafe queues its callback itself,
+        # the pipe byte only wakes a blocking select, and the blocking select below drains
+        # it. Skipping the poll saves a system call per loop pass.
+        ready = super().select(0) if self._polled else []
         if ready or timeout == 0:
             return ready
         loop = self.loop

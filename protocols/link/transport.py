@@ -15,6 +15,7 @@ import termios
 import threading
 import time
 import tty
+from collections import deque
 from collections.abc import Callable
 
 import serial
@@ -22,7 +23,6 @@ import serial
 from ..errors import LinkError
 
 Chunk = tuple[bytes, float]
-_CLOSED = (b"", -1.0)
 
 
 class Transport:
@@ -32,7 +32,10 @@ class Transport:
     paced: bool = True
 
     def __init__(self) -> None:
-        self._queue: asyncio.Queue[Chunk] = asyncio.Queue()
+        # a deque and the waiting readers' futures, not an asyncio.Queue: a read with data
+        # queued returns without a future, and a deadline is one loop timer, not a Timeout
+        self._chunks: deque[Chunk] = deque()
+        self._waiters: list[asyncio.Future[None]] = []
         self._error: LinkError | None = None
         self.closed = False
         # when set, chunks go to it from the reader callback itself instead of the queue
@@ -43,26 +46,48 @@ class Transport:
         if self.listener is not None:
             self.listener(data, t)
         else:
-            self._queue.put_nowait((data, t))
+            self._put(data, t)
+
+    def _put(self, data: bytes, t: float) -> None:
+        self._chunks.append((data, t))
+        self._wake()
+
+    def _wake(self) -> None:
+        for w in self._waiters:
+            if not w.done():
+                w.set_result(None)
 
     async def read(self) -> Chunk:
         """Next chunk of bytes with its read time; LinkError when the port went away."""
-        if self._error is not None and self._queue.empty():
-            raise self._error
-        chunk = await self._queue.get()
-        if chunk is _CLOSED:
-            self._queue.put_nowait(_CLOSED)
-            raise self._error or LinkError(f"{self.name}: closed", port=self.name)
+        chunk = await self.read_until(None)
+        assert chunk is not None
         return chunk
 
+    async def read_until(self, deadline: float | None) -> Chunk | None:
+        """Like ``read``, or None once the loop's clock has reached ``deadline`` with no
+        chunk queued that was read before it (a later one stays queued, for the next
+        read): a chunk that came in time counts even if its reader was busy elsewhere."""
+        loop = asyncio.get_running_loop()
+        while True:
+            if self._chunks and (deadline is None or self._chunks[0][1] < deadline):
+                return self._chunks.popleft()
+            if deadline is not None and loop.time() >= deadline:
+                return None
+            if self._error is not None:
+                raise self._error
+            fut = loop.create_future()
+            self._waiters.append(fut)
+            timer = None if deadline is None else loop.call_at(deadline, _expire, fut)
+            try:
+                await fut
+            finally:
+                self._waiters.remove(fut)
+                if timer is not None:
+                    timer.cancel()
+
     def read_nowait(self) -> list[Chunk]:
-        out = []
-        while not self._queue.empty():
-            c = self._queue.get_nowait()
-            if c is _CLOSED:
-                self._queue.put_nowait(_CLOSED)
-                break
-            out.append(c)
+        out = list(self._chunks)
+        self._chunks.clear()
         return out
 
     def write(self, data: bytes) -> None:
@@ -74,7 +99,12 @@ class Transport:
     def _fail(self, message: str) -> None:
         if self._error is None:
             self._error = LinkError(message, port=self.name)
-            self._queue.put_nowait(_CLOSED)
+            self._wake()
+
+
+def _expire(fut: asyncio.Future[None]) -> None:
+    if not fut.done():
+        fut.set_result(None)
 
 
 class MemoryTransport(Transport):
