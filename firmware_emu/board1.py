@@ -64,7 +64,7 @@ class Board1Core:
         out: list[Output] = []
         for b, t in zip(data, times, strict=True):
             self._expire(t, out)
-            for ev in self.deframer.feed(bytes([b]), t):
+            for ev in self.deframer.feed_byte(b, t):
                 self._event(ev, out)
         return out
 

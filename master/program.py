@@ -179,7 +179,10 @@ class Master:
             # filterpy brought in scipy: a few hundred thousand long-lived objects that
             # every full collection would walk (measured: a 26 ms stall in the cycle, two
             # exchanges lost). Freeze them out of the collector's sight before the loop.
-            gc.collect()
+            # Under the virtual clock a stall costs no cycle: the collection first (15-27
+            # ms, a twentieth of a whole virtual run) is skipped, the freeze kept.
+            if not self.clock.is_virtual():
+                gc.collect()
             gc.freeze()
             result = await self._loop()
         except LinkError as e:

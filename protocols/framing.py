@@ -96,14 +96,30 @@ class Deframer:
             if len(seq) != len(data):
                 raise ValueError("one completion time per byte")
         for b, t in zip(data, seq, strict=True):
-            if self._buf and self._gap is not None and t - self._last_t > self._gap:
-                self._flush_stray(out)
-                self._drop_partial(out, self._last_t + self._gap)
-            self._push(b, t, out)
+            self._byte(b, t, out)
         self._flush_stray(out)
         return out
 
+    def feed_byte(self, b: int, t: float) -> list[Event]:
+        """``feed(bytes([b]), t)`` without building the sequences (a board's receiver)."""
+        out: list[Event] = []
+        self._byte(b, t, out)
+        if self._stray:
+            self._flush_stray(out)
+        return out
+
     # -- internals ---------------------------------------------------------
+    def _byte(self, b: int, t: float, out: list[Event]) -> None:
+        if self._buf and self._gap is not None and t - self._last_t > self._gap:
+            self._flush_stray(out)
+            self._drop_partial(out, self._last_t + self._gap)
+        buf = self._buf
+        if buf and len(buf) + 1 < self._need:  # a byte inside a frame: most bytes
+            buf.append(b)
+            self._last_t = t
+            return
+        self._push(b, t, out)
+
     def _push(self, b: int, t: float, out: list[Event]) -> None:
         work = [b]
         while work:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import heapq
 import os
 import selectors
 import time
@@ -81,13 +82,28 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     def call_at(self, when, callback, *args, context=None):  # type: ignore[override]
         # asyncio runs a timer up to clock_resolution before its time; under virtual
         # time that would leave the clock a few ULPs short of the deadline forever.
-        # A timer that fires moves the clock to its own time first.
-        def fire(*a: Any) -> None:
-            if self._vt < when:
-                self._vt = when
-            callback(*a)
+        # A timer that fires moves the clock to its own time first (_VirtualTimer).
+        # BaseEventLoop.call_at with that handle class, without its debug checks.
+        if when is None:
+            raise TypeError("when cannot be None")
+        self._check_closed()
+        if self._debug:
+            self._check_thread()
+            self._check_callback(callback, "call_at")
+        timer = _VirtualTimer(when, callback, args, self, context)
+        heapq.heappush(self._scheduled, timer)
+        timer._scheduled = True  # noqa: SLF001 - what BaseEventLoop.call_at sets
+        return timer
 
-        return super().call_at(when, fire, *args, context=context)
+
+class _VirtualTimer(asyncio.TimerHandle):
+    __slots__ = ()
+
+    def _run(self) -> None:
+        loop = self._loop
+        if loop._vt < self._when:  # type: ignore[union-attr]  # noqa: SLF001
+            loop._vt = self._when  # type: ignore[union-attr]  # noqa: SLF001
+        super()._run()
 
 
 def new_loop(virtual: bool = False, start: float = 0.0) -> asyncio.AbstractEventLoop:
