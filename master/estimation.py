@@ -69,6 +69,7 @@ class PaperEKF(ExtendedKalmanFilter):
         self.x = np.array([x0, y0, th0], dtype=float)
         self.P = np.diag([1e-4, 1e-4, math.radians(2) ** 2])
         self.Q_sys = np.diag(q)
+        self._q_sys = self.Q_sys.tolist()
         self.k_wheel = k_wheel  # wheel increment sd per metre travelled (slip, diameter)
         self.count_var = count_m ** 2 / 12  # encoder quantisation
         self.R_full = np.diag([sigma_xy_m ** 2, sigma_xy_m ** 2, sigma_theta_rad ** 2])
@@ -79,13 +80,22 @@ class PaperEKF(ExtendedKalmanFilter):
         self.x = f(self.x, self._u, self.b)
 
     def predict_wheels(self, dR: float, dL: float) -> None:
-        u = np.array([dR, dL])
-        self._u = u
-        A, B = jacobians(self.x, u, self.b)
-        Gamma = np.diag([(self.k_wheel * abs(dR)) ** 2 + self.count_var,
-                         (self.k_wheel * abs(dL)) ** 2 + self.count_var])
-        self.F = A
-        self.Q = B @ Gamma @ B.T + self.Q_sys
+        """filterpy's ``predict`` with F = A and Q = B Gamma B^T + Q_sys (eqs. 13-16); A, B
+        and Q are ``jacobians`` and that product written out in floats (checked against
+        them in tests/test_master.py): 16 -> 11 us a call."""
+        self._u = np.array([dR, dL])
+        b = self.b
+        dD = (dR + dL) / 2
+        phi = float(self.x[2]) + (dR - dL) / (2 * b)
+        s, c = math.sin(phi), math.cos(phi)
+        g1 = (self.k_wheel * abs(dR)) ** 2 + self.count_var
+        g2 = (self.k_wheel * abs(dL)) ** 2 + self.count_var
+        k = dD / (2 * b)
+        B = ((c / 2 - k * s, c / 2 + k * s), (s / 2 + k * c, s / 2 - k * c), (1 / b, -1 / b))
+        qs = self._q_sys
+        self.F = np.array([[1.0, 0.0, -dD * s], [0.0, 1.0, dD * c], [0.0, 0.0, 1.0]])
+        self.Q = np.array([[B[i][0] * B[j][0] * g1 + B[i][1] * B[j][1] * g2 + qs[i][j]
+                            for j in range(3)] for i in range(3)])
         self.predict()
         self.x[2] = wrap(self.x[2])
 
@@ -99,9 +109,40 @@ class PaperEKF(ExtendedKalmanFilter):
         cached = self._by_rows.get(rows)
         if cached is None:
             cached = self._by_rows[rows] = self._measurement_model(rows)
-        H_of, Hx, R, residual = cached
-        self.update(z, H_of, Hx, R=R, residual=residual)
+        self.update_rows(z, rows, cached)
         self.x[2] = wrap(self.x[2])
+
+    def update_rows(self, z: np.ndarray, rows: tuple[int, ...], model: tuple) -> None:
+        """filterpy's ``ExtendedKalmanFilter.update`` (the Joseph form, and the attributes
+        it sets) for H = the ``rows`` of I: P H^T is P's columns, H P H^T its block.
+        Checked against filterpy's own update to 1e-12 (tests/test_master.py).  It skips
+        what the general update pays for nothing here: scipy's checked inverse of S
+        (numpy's instead), the products with H (none at all when every measurement is
+        valid), the deep copy of z.  Measured with ``correct``: 26 -> 15 us a call with
+        all three measurements, 29 -> 24 us with two."""
+        _, _, R, residual = model
+        P = self.P
+        if len(rows) == 3:  # H = I, the usual case: no indexing at all
+            self.S = P + R
+            self.SI = np.linalg.inv(self.S)
+            K = self.K = P @ self.SI
+            self.y = residual(z, self.x)
+            I_KH = self._I - K
+        else:
+            idx = list(rows)
+            PHT = P[:, idx]
+            self.S = PHT[idx] + R
+            self.SI = np.linalg.inv(self.S)
+            K = self.K = PHT @ self.SI
+            self.y = residual(z, self.x[idx])
+            I_KH = self._I.copy()
+            I_KH[:, idx] -= K
+        self.x = self.x + K @ self.y
+        self.P = I_KH @ P @ I_KH.T + K @ R @ K.T
+        self._log_likelihood = self._likelihood = self._mahalanobis = None
+        self.z = z.copy()
+        self.x_post = self.x.copy()
+        self.P_post = self.P.copy()
 
     def _measurement_model(self, rows: tuple[int, ...]) -> tuple:
         """H (the rows of I), R, h(x) and the residual for one set of valid measurements;

@@ -12,11 +12,13 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from firmware_emu.rig import Rig, RigConfig
 from master.avoidance import Avoidance, Obstacle, literal, nearest
 from master.closedloop import run_virtual
-from master.estimation import PaperEKF, f, jacobians
+from master.estimation import PaperEKF, f, jacobians, wrap
 from master.fuzzy import ChoomuangFLC, RuleTable, tri
 from master.program import command_from_velocities
 from protocols.errors import ConfigError
@@ -40,6 +42,53 @@ def test_paper_jacobians_match_finite_differences(x, u):
                              for e in np.eye(2)])
     assert A == pytest.approx(num_a, abs=1e-6)
     assert B == pytest.approx(num_b, abs=1e-6)
+
+
+@given(x=st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-3.1, 3.1)),
+       u=st.tuples(st.floats(-0.02, 0.02), st.floats(-0.02, 0.02)),
+       z=st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-3.1, 3.1)),
+       rows=st.sampled_from([(0, 1, 2), (0, 1), (2,), (0,), (1, 2)]),
+       steps=st.integers(1, 4))
+@settings(max_examples=60, deadline=None)
+def test_ekf_is_filterpys_predict_and_update(x, u, z, rows, steps):
+    """PaperEKF's prediction (Q written out) and its update for H = rows of I give what
+    filterpy's stock ExtendedKalmanFilter does with A, B Gamma B^T + Q_sys and H."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    b = 0.208
+    ours = PaperEKF(*x, b)
+    ref = ExtendedKalmanFilter(dim_x=3, dim_z=len(rows))
+    ref.x, ref.P = ours.x.copy(), ours.P.copy()
+    H = np.eye(3)[list(rows)]
+    R = ours.R_full[np.ix_(rows, rows)]
+
+    def residual(a, bb):  # noqa: ANN001, ANN202
+        y = a - bb
+        if 2 in rows:
+            y[rows.index(2)] = wrap(y[rows.index(2)])
+        return y
+
+    for k in range(steps):
+        dR, dL = u[0] * (k + 1), u[1]
+        ours.predict_wheels(dR, dL)
+        A, B = jacobians(ref.x, np.array([dR, dL]), b)
+        gamma = np.diag([(ours.k_wheel * abs(dR)) ** 2 + ours.count_var,
+                         (ours.k_wheel * abs(dL)) ** 2 + ours.count_var])
+        ref.F, ref.Q = A, B @ gamma @ B.T + ours.Q_sys
+        ref.x = f(ref.x, np.array([dR, dL]), b)
+        ref.P = A @ ref.P @ A.T + ref.Q
+        ref.x[2] = wrap(ref.x[2])
+        assert ours.x == pytest.approx(ref.x, abs=1e-12)
+        assert ours.P == pytest.approx(ref.P, abs=1e-12)
+        vals = [z[i] if i in rows else None for i in range(3)]
+        ours.correct(*vals)
+        ref.update(np.array([z[i] for i in rows]), lambda _x: H, lambda xx: H @ xx, R=R,
+                   residual=residual)
+        ref.x[2] = wrap(ref.x[2])
+        assert ours.x == pytest.approx(ref.x, abs=1e-12)
+        assert ours.P == pytest.approx(ref.P, abs=1e-12)
+        for name in ("S", "K", "y", "x_post", "P_post"):
+            assert getattr(ours, name) == pytest.approx(getattr(ref, name), abs=1e-12), name
 
 
 def test_ekf_skips_invalid_measurements_and_wraps_heading():
