@@ -61,13 +61,6 @@ class _Readings:
     gyro_fault: bool = False
 
 
-def _stick(w_prev: float, w: float, travel: float, stiction: float) -> tuple[float, float]:
-    """``kinematics.lag``'s stiction rule for one wheel told to stop (target 0): stopped
-    dead once below ``stiction``, and no travel in a step that starts stopped."""
-    stopped = abs(w_prev) < stiction
-    return (0.0 if stopped or abs(w) < stiction else w), (0.0 if stopped else travel)
-
-
 class Simulator:
     def __init__(self, scenario: Scenario, seed: int | None = None,
                  log_every_steps: int = 10, engine: str = "numpy") -> None:
@@ -98,6 +91,9 @@ class Simulator:
         self.patches = cfg["floor"]
         self.windows = [(w["sensor"], w["start_s"], w["start_s"] + w["duration_s"])
                         for w in cfg["faults"]]
+        lost = [(a, b) for name, a, b in self.windows if name == "pos_lost"]
+        self._lost_windows = (np.array([a for a, _ in lost], dtype=float),
+                              np.array([b for _, b in lost], dtype=float))
         self.forced: dict[str, bool] = {"hdg_invalid": False, "pos_lost": False,
                                         "gyro_fault": False}
         ss = np.random.SeedSequence(self.seed)
@@ -110,6 +106,8 @@ class Simulator:
         self._gyro_n = StepNoise(rng[6])
         self._stereo_n, self._sonar_n, self._ir_n = (StepNoise(rng[7]), StepNoise(rng[8]),
                                                      StepNoise(rng[9]))
+        fov = math.radians(s["stereo"]["fov_deg"])  # the camera's ray bearings, once
+        self._stereo_rel = np.linspace(-fov / 2, fov / 2, s["stereo"]["rays"])
         self._sonar_b = np.radians(sonar_bearings_deg())
         self._ir_b = np.radians(IR_BEARINGS_DEG)
         self._delta_phase = float(rng[10].uniform(0, 2 * np.pi))
@@ -316,116 +314,49 @@ class Simulator:
         self._clear_budget = float(clear[-1]) - self.radius
 
     def _segment_scalar(self, end: int) -> None:
-        """``_segment`` step by step in plain floats: the same formulas in the same order
-        (``sim.kinematics``), for short segments."""
+        """``_segment`` step by step: the same formulas in the same order
+        (``sim.kinematics``), for short segments, in ``sim.kernel.steps``."""
+        from . import kernel  # numba: imported (0.2 s) and loaded (0.3 s) on first use
+
         k0, dt = self.k, self.dt
         n = end - k0
         cfg, err = self.cfg, self.err
-        stiction = cfg["stiction_m_s"]
+        stiction = float(cfg["stiction_m_s"])
         (inp_l, inp_r), (w0_l, w0_r) = self._inputs, self._anchor_w.tolist()
-        tg_l, tg_r = inp_l.target_m_s, inp_r.target_m_s
+        tg_l, tg_r = float(inp_l.target_m_s), float(inp_r.target_m_s)
         tau_l, tau_r = self._tau(inp_l), self._tau(inp_r)
         a_l, a_r = math.exp(-dt / tau_l), math.exp(-dt / tau_r)
-        d0_l, d0_r = w0_l - tg_l, w0_r - tg_r
-        c_l, c_r = tau_l * (1.0 - a_l), tau_r * (1.0 - a_r)
-        stick_l = stiction > 0 and tg_l == 0.0
-        stick_r = stiction > 0 and tg_r == 0.0
-        sig = err["slip_sigma"]
-        sl0, sr0 = self._anchor_slip
-        if sig > 0:
-            ns_l = self._slip_l.get(k0, end).tolist()
-            ns_r = self._slip_r.get(k0, end).tolist()
-        scale_l, scale_r, track = self.scale_l, self.scale_r, self.track_true
-        dmax = err["delta_max_m_s"]
-        if dmax > 0:
-            period = err["delta_period_s"]
-            phase = self._delta_phase
+        sig = float(err["slip_sigma"])
+        none = kernel.NO_NOISE
+        ns_l = self._slip_l.get(k0, end) if sig > 0 else none
+        ns_r = self._slip_r.get(k0, end) if sig > 0 else none
+        dmax = float(err["delta_max_m_s"])
+        period = float(err["delta_period_s"]) if dmax > 0 else 1.0
         ps = self.sens["position"]
-        pos_on = ps["enabled"]
-        if pos_on:
-            gain0 = 1 + ps["scale_error"]
-            pslip, nz = ps["slip"], ps["noise_m_per_sqrt_m"]
-            if pslip > 0:
-                nsl = self._pos_slip.get(k0, end).tolist()
-            if nz > 0:
-                nx = self._pos_nx.get(k0, end).tolist()
-                ny = self._pos_ny.get(k0, end).tolist()
-            pax, pay = self.pos_acc.tolist()
-        lost_const = self._anchor_lost or self.forced["pos_lost"]
-        lost_win = [(a, b) for name, a, b in self.windows if name == "pos_lost"]
-        x, y, th = self.x, self.y, self.th
+        pos_on = bool(ps["enabled"])
+        pslip = float(ps["slip"]) if pos_on else 0.0
+        nz = float(ps["noise_m_per_sqrt_m"]) if pos_on else 0.0
+        nsl = self._pos_slip.get(k0, end) if pslip > 0 else none
+        nx = self._pos_nx.get(k0, end) if nz > 0 else none
+        ny = self._pos_ny.get(k0, end) if nz > 0 else none
+        pax, pay = self.pos_acc.tolist()
+        wins = self._lost_windows
         phl, phr = self.phi.tolist()
-        path = 0.0
-        xs, ys, ths = [0.0] * n, [0.0] * n, [0.0] * n
-        log_every, truth = self.log_every, self.truth
-        ja = k0 - self._anchor_k  # steps since the anchor, before this segment
-        ak_l, ak_r = a_l ** ja, a_r ** ja
-        w_l = w_r = 0.0
-        lost = False
-        two_pi = 2.0 * math.pi
-        for i in range(n):
-            k = k0 + 1 + i
-            j = ja + 1 + i
-            ak1_l, ak1_r = ak_l, ak_r  # a**(j-1), the previous step's a**j
-            ak_l, ak_r = a_l ** j, a_r ** j
-            w_l = tg_l + d0_l * ak_l
-            w_r = tg_r + d0_r * ak_r
-            tr_l = tg_l * dt + d0_l * ak1_l * c_l
-            tr_r = tg_r * dt + d0_r * ak1_r * c_r
-            if stick_l:
-                w_l, tr_l = _stick(d0_l * ak1_l, w_l, tr_l, stiction)
-            if stick_r:
-                w_r, tr_r = _stick(d0_r * ak1_r, w_r, tr_r, stiction)
-            if sig > 0:
-                s_l = sl0 + abs(ns_l[i]) * sig
-                s_r = sr0 + abs(ns_r[i]) * sig
-            else:
-                s_l, s_r = sl0, sr0
-            # np.clip(s, 0, 1), inline
-            g_l = tr_l * scale_l * (1.0 - (0.0 if s_l < 0.0 else 1.0 if s_l > 1.0 else s_l))
-            g_r = tr_r * scale_r * (1.0 - (0.0 if s_r < 0.0 else 1.0 if s_r > 1.0 else s_r))
-            if dmax > 0:
-                delta = dmax * math.sin(2 * math.pi * (k * dt) / period + phase)
-                g_l = g_l + delta * dt
-                g_r = g_r + delta * dt
-            dD = 0.5 * (g_l + g_r)
-            dth = (g_r - g_l) / track
-            th1 = th + dth
-            u = dth / two_pi
-            if u == 0.0:
-                chord = dD
-            else:
-                v = math.pi * u
-                chord = dD * (math.sin(v) / v)
-            ph = th1 - 0.5 * dth
-            x1 = x + chord * math.cos(ph)
-            y1 = y + chord * math.sin(ph)
-            phl += tr_l
-            phr += tr_r
-            dx, dy = x1 - x, y1 - y
-            h = math.hypot(dx, dy)
-            path += h
-            if lost_win:
-                tk = k * dt
-                lost = lost_const or any(a <= tk < b for a, b in lost_win)
-            else:
-                lost = lost_const
-            if pos_on and not lost:
-                gain = gain0 * (1 - pslip * nsl[i]) if pslip > 0 else gain0
-                mx, my = dx * gain, dy * gain
-                if nz > 0:
-                    dist = math.sqrt(h)
-                    mx = mx + nz * dist * nx[i]
-                    my = my + nz * dist * ny[i]
-                pax += mx
-                pay += my
-            elif pos_on:
-                pax += 0.0
-                pay += 0.0
-            x, y, th = x1, y1, th1
-            xs[i], ys[i], ths[i] = x, y, th
-            if k % log_every == 0:
-                truth.append((k * dt, x, y, th))
+        xs, ys, ths = np.empty(n), np.empty(n), np.empty(n)
+        (x, y, th, phl, phr, pax, pay, path, w_l, w_r, lost) = kernel.steps(
+            n, k0, k0 - self._anchor_k, dt,
+            tg_l, tg_r, w0_l - tg_l, w0_r - tg_r, a_l, a_r,
+            tau_l * (1.0 - a_l), tau_r * (1.0 - a_r),
+            stiction > 0 and tg_l == 0.0, stiction > 0 and tg_r == 0.0, stiction,
+            sig, float(self._anchor_slip[0]), float(self._anchor_slip[1]), ns_l, ns_r,
+            float(self.scale_l), float(self.scale_r), float(self.track_true),
+            dmax, period, self._delta_phase,
+            pos_on, 1 + float(ps["scale_error"]), pslip, nsl, nz, nx, ny, pax, pay,
+            bool(self._anchor_lost or self.forced["pos_lost"]), wins[0], wins[1],
+            float(self.x), float(self.y), float(self.th), phl, phr, xs, ys, ths)
+        log_every = self.log_every
+        for i in range((-(k0 + 1)) % log_every, n, log_every):
+            self.truth.append(((k0 + 1 + i) * dt, float(xs[i]), float(ys[i]), float(ths[i])))
         self.path_length_m += path
         if pos_on:
             self.pos_acc = np.array([pax, pay])
@@ -530,9 +461,8 @@ class Simulator:
             self.read.ir_t = t
 
     def _stereo(self, x: float, y: float, th: float, c: dict, idx: int) -> np.ndarray:
-        fov = math.radians(c["fov_deg"])
         n = c["rays"]
-        rel = np.linspace(-fov / 2, fov / 2, n)
+        rel = self._stereo_rel
         if self.world.empty:
             return np.zeros((0, 2))
         noise = self._stereo_n.get(idx * n, idx * n + n)

@@ -10,6 +10,7 @@ import pytest
 from protocols.errors import ConfigError
 from sim import Simulator, load_scenario, scenario_names
 from sim.batch import BatchSim
+from sim.geometry import World
 from sim.scenario import parse_scenario
 from sim.simulator import IR_BEARINGS_DEG, WheelInput, sonar_bearings_deg
 
@@ -379,6 +380,74 @@ def test_the_two_engines_agree():
     assert (a.w == b.w).all() or np.abs(a.w - b.w).max() < 1e-12
     # and the scalar engine too is independent of how the time is chunked
     assert _everything("scalar", 0.02).truth == b.truth
+
+
+def test_the_compiled_kernel_is_the_interpreted_one_bit_for_bit(engine, monkeypatch):
+    """numba's steps and ray_hits give the very bits of the same functions run by
+    CPython (numba's float ** int and math.hypot would not: the kernel avoids them), so
+    a machine without numba, or with HIL_NO_JIT=1, computes the same runs."""
+    from sim import kernel
+
+    if engine != "scalar":
+        pytest.skip("the kernel is the scalar engine's")
+    assert kernel.COMPILED, "numba is a dependency: the kernel should be compiled"
+    a = _everything("scalar", 0.007)
+    for name in ("steps", "ray_hits", "stick"):
+        monkeypatch.setattr(kernel, name, getattr(kernel, name).py_func)
+    b = _everything("scalar", 0.007)
+    assert a.truth == b.truth and a.collisions == b.collisions
+    assert (a.x, a.y, a.th, a.path_length_m) == (b.x, b.y, b.th, b.path_length_m)
+    assert a.encoder_counts() == b.encoder_counts()
+    assert a.position_counts() == b.position_counts()
+    assert a.read.compass_deg == b.read.compass_deg and a.read.gyro_rad_s == b.read.gyro_rad_s
+
+
+def _raycast_numpy(world, ox, oy, angles, max_range):  # noqa: ANN001, ANN202
+    """The vectorised raycast the kernel replaced, as the reference."""
+    dx, dy = np.cos(angles), np.sin(angles)
+    best = np.full(angles.shape, np.inf)
+    if len(world.circles):
+        cx = world.circles[:, 0][None, :] - ox
+        cy = world.circles[:, 1][None, :] - oy
+        r = world.circles[:, 2][None, :]
+        b = cx * dx[:, None] + cy * dy[:, None]
+        c = cx * cx + cy * cy - r * r
+        disc = b * b - c
+        with np.errstate(invalid="ignore"):
+            sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
+            t1, t2 = b - sq, b + sq
+        t = np.where(t1 >= 0, t1, np.where(c <= 0, 0.0, np.inf))
+        t = np.where(np.isnan(t) | (t2 < 0), np.inf, t)
+        best = np.minimum(best, t.min(axis=1))
+    if len(world.segments):
+        x1 = world.segments[:, 0][None, :] - ox
+        y1 = world.segments[:, 1][None, :] - oy
+        ex = (world.segments[:, 2] - world.segments[:, 0])[None, :]
+        ey = (world.segments[:, 3] - world.segments[:, 1])[None, :]
+        rx, ry = dx[:, None], dy[:, None]
+        den = rx * ey - ry * ex
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (x1 * ey - y1 * ex) / den
+            u = (x1 * ry - y1 * rx) / den
+        ok = (np.abs(den) > 1e-12) & (t >= 0) & (u >= 0) & (u <= 1)
+        best = np.minimum(best, np.where(ok, t, np.inf).min(axis=1))
+    return np.where(best <= max_range, best, np.inf)
+
+
+@pytest.mark.parametrize("name", ["default", "corridor", "choomuang-map3", "ir-obstacles"])
+def test_raycast_kernel_gives_the_vectorised_bits(name, engine):
+    if engine != "scalar":
+        pytest.skip("one engine is enough: the world is the same")
+    world = World.build(load_scenario(name).data["obstacles"])
+    rng = np.random.default_rng(7)
+    hits = 0
+    for _ in range(400):
+        ox, oy = rng.uniform(-1, 5, 2)
+        angles = rng.uniform(-4, 4, 61)
+        got = world.raycast(ox, oy, angles, 6.0)
+        assert np.array_equal(got, _raycast_numpy(world, ox, oy, angles, 6.0))
+        hits += int(np.isfinite(got).sum())
+    assert hits > 1000  # the rays do meet the obstacles
 
 
 def test_unknown_engine_is_refused():

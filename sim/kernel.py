@@ -1,0 +1,193 @@
+"""The scalar engine's step loop, compiled by numba.
+
+The rig asks the simulator for a few milliseconds at a time, twice a control cycle;
+at 1 ms steps that is a loop of a few to twenty steps, where numpy's per-call cost
+dominates (the ``numpy`` engine) and the interpreter's per-operation cost is most
+of the rest (about 2.5 us a step in plain Python).  :func:`steps` is that loop over
+plain numbers and flat float arrays, compiled with ``numba.njit`` (cached on disk
+after the first compilation, about 2 s).  The same function runs uncompiled where
+numba cannot be imported, or with ``HIL_NO_JIT=1`` in the environment: the tests
+run both forms and require them to agree to 1e-12.
+
+The formulas are those of ``sim.kinematics`` (``lag``, ``arcs``, ``running``), in
+the same order; ``Simulator._segment`` is the vectorised form of the same step.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+
+def _plain(*_args: Any, **_kwargs: Any) -> Callable[[Callable], Callable]:
+    return lambda fn: fn
+
+
+try:
+    if os.environ.get("HIL_NO_JIT"):
+        raise ImportError("HIL_NO_JIT is set")
+    from numba import njit as _njit
+    COMPILED = True
+except ImportError:  # pragma: no cover - numba is a dependency; this is the escape hatch
+    _njit = _plain
+    COMPILED = False
+
+njit = _njit
+
+
+@njit(cache=True)
+def stick(w_prev: float, w: float, travel: float, stiction: float) -> tuple[float, float]:
+    """``kinematics.lag``'s stiction rule for one wheel told to stop (target 0): stopped
+    dead once below ``stiction``, and no travel in a step that starts stopped."""
+    stopped = abs(w_prev) < stiction
+    return (0.0 if stopped or abs(w) < stiction else w), (0.0 if stopped else travel)
+
+
+@njit(cache=True)
+def steps(n: int, k0: int, ja: int, dt: float,
+          tg_l: float, tg_r: float, d0_l: float, d0_r: float, a_l: float, a_r: float,
+          c_l: float, c_r: float, stick_l: bool, stick_r: bool, stiction: float,
+          sig: float, sl0: float, sr0: float, ns_l: np.ndarray, ns_r: np.ndarray,
+          scale_l: float, scale_r: float, track: float,
+          dmax: float, period: float, phase: float,
+          pos_on: bool, gain0: float, pslip: float, nsl: np.ndarray, nz: float,
+          nx: np.ndarray, ny: np.ndarray, pax: float, pay: float,
+          lost_const: bool, lost_a: np.ndarray, lost_b: np.ndarray,
+          x: float, y: float, th: float, phl: float, phr: float,
+          xs: np.ndarray, ys: np.ndarray, ths: np.ndarray) -> tuple:
+    """Steps k0+1 .. k0+n of constant wheel inputs; ``ja`` steps since the lag's anchor.
+    Fills ``xs``, ``ys``, ``ths`` with the pose after each step and returns
+    (x, y, th, phl, phr, pax, pay, path, w_l, w_r, lost) after the last one."""
+    # float exponents and np.hypot: numba's float ** int (repeated squaring) and
+    # math.hypot (libm) differ from CPython's in the last bits; these two do not
+    ak_l = a_l ** float(ja)
+    ak_r = a_r ** float(ja)
+    w_l = 0.0
+    w_r = 0.0
+    lost = False
+    path = 0.0
+    two_pi = 2.0 * math.pi
+    n_win = len(lost_a)
+    for i in range(n):
+        k = k0 + 1 + i
+        j = ja + 1 + i
+        ak1_l = ak_l  # a**(j-1), the previous step's a**j
+        ak1_r = ak_r
+        ak_l = a_l ** float(j)
+        ak_r = a_r ** float(j)
+        w_l = tg_l + d0_l * ak_l
+        w_r = tg_r + d0_r * ak_r
+        tr_l = tg_l * dt + d0_l * ak1_l * c_l
+        tr_r = tg_r * dt + d0_r * ak1_r * c_r
+        if stick_l:
+            w_l, tr_l = stick(d0_l * ak1_l, w_l, tr_l, stiction)
+        if stick_r:
+            w_r, tr_r = stick(d0_r * ak1_r, w_r, tr_r, stiction)
+        if sig > 0:
+            s_l = sl0 + abs(ns_l[i]) * sig
+            s_r = sr0 + abs(ns_r[i]) * sig
+        else:
+            s_l = sl0
+            s_r = sr0
+        # np.clip(s, 0, 1), inline
+        g_l = tr_l * scale_l * (1.0 - (0.0 if s_l < 0.0 else 1.0 if s_l > 1.0 else s_l))
+        g_r = tr_r * scale_r * (1.0 - (0.0 if s_r < 0.0 else 1.0 if s_r > 1.0 else s_r))
+        if dmax > 0:
+            delta = dmax * math.sin(2 * math.pi * (k * dt) / period + phase)
+            g_l = g_l + delta * dt
+            g_r = g_r + delta * dt
+        dD = 0.5 * (g_l + g_r)  # noqa: N806
+        dth = (g_r - g_l) / track
+        th1 = th + dth
+        u = dth / two_pi
+        if u == 0.0:
+            chord = dD
+        else:
+            v = math.pi * u
+            chord = dD * (math.sin(v) / v)
+        ph = th1 - 0.5 * dth
+        x1 = x + chord * math.cos(ph)
+        y1 = y + chord * math.sin(ph)
+        phl += tr_l
+        phr += tr_r
+        dx = x1 - x
+        dy = y1 - y
+        h = np.hypot(dx, dy)
+        path += h
+        lost = lost_const
+        if n_win and not lost:
+            tk = k * dt
+            for m in range(n_win):
+                if lost_a[m] <= tk < lost_b[m]:
+                    lost = True
+                    break
+        if pos_on and not lost:
+            gain = gain0 * (1 - pslip * nsl[i]) if pslip > 0 else gain0
+            mx = dx * gain
+            my = dy * gain
+            if nz > 0:
+                dist = math.sqrt(h)
+                mx = mx + nz * dist * nx[i]
+                my = my + nz * dist * ny[i]
+            pax += mx
+            pay += my
+        elif pos_on:
+            pax += 0.0
+            pay += 0.0
+        x = x1
+        y = y1
+        th = th1
+        xs[i] = x
+        ys[i] = y
+        ths[i] = th
+    return x, y, th, phl, phr, pax, pay, path, w_l, w_r, lost
+
+
+NO_NOISE = np.zeros(0)
+
+
+@njit(cache=True)
+def ray_hits(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, circles: np.ndarray,
+             segments: np.ndarray, max_range: float, out: np.ndarray) -> None:
+    """``World.raycast`` for rays from (ox, oy) with unit directions (dx, dy): the distance
+    to the first circle or segment, inf beyond ``max_range``.  The arithmetic of the
+    vectorised form, element by element (IEEE operations and sqrt: the same bits)."""
+    inf = math.inf
+    for i in range(len(dx)):
+        rx = dx[i]
+        ry = dy[i]
+        best = inf
+        for m in range(circles.shape[0]):
+            cx = circles[m, 0] - ox
+            cy = circles[m, 1] - oy
+            r = circles[m, 2]
+            b = cx * rx + cy * ry
+            c = cx * cx + cy * cy - r * r
+            disc = b * b - c
+            if disc >= 0:
+                sq = math.sqrt(disc)
+                t1 = b - sq
+                t2 = b + sq
+                t = t1 if t1 >= 0 else (0.0 if c <= 0 else inf)
+                if t2 < 0:
+                    t = inf
+            else:
+                t = inf  # no real root: the ray misses the circle
+            if t < best:
+                best = t
+        for m in range(segments.shape[0]):
+            x1 = segments[m, 0] - ox
+            y1 = segments[m, 1] - oy
+            ex = segments[m, 2] - segments[m, 0]
+            ey = segments[m, 3] - segments[m, 1]
+            den = rx * ey - ry * ex
+            if abs(den) > 1e-12:
+                t = (x1 * ey - y1 * ex) / den
+                u = (x1 * ry - y1 * rx) / den
+                if t >= 0 and u >= 0 and u <= 1 and t < best:
+                    best = t
+        out[i] = best if best <= max_range else inf
