@@ -90,7 +90,12 @@ class Deframer:
         """Feed bytes; ``times`` is one time for all, or one completion time per byte."""
         out: list[Event] = []
         if isinstance(times, (int, float)):
-            seq: Sequence[float] = [float(times)] * len(data)
+            t = float(times)
+            start = self._whole_frames(data, t, out) if not self._buf else 0
+            if start == len(data):
+                return out
+            data = data[start:]
+            seq: Sequence[float] = [t] * len(data)
         else:
             seq = times
             if len(seq) != len(data):
@@ -99,6 +104,28 @@ class Deframer:
             self._byte(b, t, out)
         self._flush_stray(out)
         return out
+
+    def _whole_frames(self, data: bytes | bytearray, t: float, out: list[Event]) -> int:
+        """With no partial frame held and one time for all bytes (a reader's chunk): take
+        the good frames at the start of ``data`` whole, as the byte-by-byte hunt would
+        (every byte at ``t``: no gap inside them).  Returns how many bytes were taken;
+        from the first byte that is not the start of a good frame, the hunt goes on."""
+        i, n = 0, len(data)
+        lengths, check = self._lengths, self._check
+        while i < n:
+            need = lengths.get(data[i])
+            if need is None or i + need > n:
+                break
+            raw = bytes(data[i:i + need])
+            if not check(raw):
+                break
+            frame = self._try_decode(raw)
+            if frame is None:
+                break
+            self._flush_stray(out)
+            out.append(FrameReceived(frame, raw, t))
+            i += need
+        return i
 
     def feed_byte(self, b: int, t: float) -> list[Event]:
         """``feed(bytes([b]), t)`` without building the sequences (a board's receiver)."""

@@ -61,6 +61,18 @@ class _Readings:
     gyro_fault: bool = False
 
 
+def _kernel():  # noqa: ANN202 - the module
+    """sim.kernel, imported on first use: numba costs 0.2 s to import, 0.3 s to load."""
+    global _KERNEL
+    if _KERNEL is None:
+        from . import kernel
+        _KERNEL = kernel
+    return _KERNEL
+
+
+_KERNEL = None
+
+
 class Simulator:
     def __init__(self, scenario: Scenario, seed: int | None = None,
                  log_every_steps: int = 10, engine: str = "numpy") -> None:
@@ -124,6 +136,8 @@ class Simulator:
         self._anchor_w = self.w.copy()
         self._anchor_slip = (0.0, 0.0)
         self._anchor_lost = False
+        self._kernel_const: tuple | None = None  # the scalar engine's fixed arguments
+        self._kernel_anchor: tuple | None = None  # and those fixed since the anchor
         self.read = _Readings()
         self.collisions: list[CollisionEvent] = []
         self._in_contact = False
@@ -218,6 +232,7 @@ class Simulator:
                 self._segment(end)
 
     def _reanchor(self) -> None:
+        self._kernel_anchor = None
         self._anchor_k = self.k
         self._anchor_w = self.w.copy()
         self._anchor_slip = (self._patch_value("slip"), self._patch_value("slip"))
@@ -316,43 +331,28 @@ class Simulator:
     def _segment_scalar(self, end: int) -> None:
         """``_segment`` step by step: the same formulas in the same order
         (``sim.kinematics``), for short segments, in ``sim.kernel.steps``."""
-        from . import kernel  # numba: imported (0.2 s) and loaded (0.3 s) on first use
-
+        kernel = _kernel()
         k0, dt = self.k, self.dt
         n = end - k0
-        cfg, err = self.cfg, self.err
-        stiction = float(cfg["stiction_m_s"])
-        (inp_l, inp_r), (w0_l, w0_r) = self._inputs, self._anchor_w.tolist()
-        tg_l, tg_r = float(inp_l.target_m_s), float(inp_r.target_m_s)
-        tau_l, tau_r = self._tau(inp_l), self._tau(inp_r)
-        a_l, a_r = math.exp(-dt / tau_l), math.exp(-dt / tau_r)
-        sig = float(err["slip_sigma"])
+        const = self._kernel_const
+        if const is None:
+            const = self._kernel_const = self._kernel_constants()
+        anchor = self._kernel_anchor
+        if anchor is None:
+            anchor = self._kernel_anchor = self._kernel_anchor_params()
+        sig, pos_on, pslip, nz = const[0], const[1], const[2], const[3]
         none = kernel.NO_NOISE
         ns_l = self._slip_l.get(k0, end) if sig > 0 else none
         ns_r = self._slip_r.get(k0, end) if sig > 0 else none
-        dmax = float(err["delta_max_m_s"])
-        period = float(err["delta_period_s"]) if dmax > 0 else 1.0
-        ps = self.sens["position"]
-        pos_on = bool(ps["enabled"])
-        pslip = float(ps["slip"]) if pos_on else 0.0
-        nz = float(ps["noise_m_per_sqrt_m"]) if pos_on else 0.0
         nsl = self._pos_slip.get(k0, end) if pslip > 0 else none
         nx = self._pos_nx.get(k0, end) if nz > 0 else none
         ny = self._pos_ny.get(k0, end) if nz > 0 else none
         pax, pay = self.pos_acc.tolist()
-        wins = self._lost_windows
         phl, phr = self.phi.tolist()
         xs, ys, ths = np.empty(n), np.empty(n), np.empty(n)
         (x, y, th, phl, phr, pax, pay, path, w_l, w_r, lost) = kernel.steps(
-            n, k0, k0 - self._anchor_k, dt,
-            tg_l, tg_r, w0_l - tg_l, w0_r - tg_r, a_l, a_r,
-            tau_l * (1.0 - a_l), tau_r * (1.0 - a_r),
-            stiction > 0 and tg_l == 0.0, stiction > 0 and tg_r == 0.0, stiction,
-            sig, float(self._anchor_slip[0]), float(self._anchor_slip[1]), ns_l, ns_r,
-            float(self.scale_l), float(self.scale_r), float(self.track_true),
-            dmax, period, self._delta_phase,
-            pos_on, 1 + float(ps["scale_error"]), pslip, nsl, nz, nx, ny, pax, pay,
-            bool(self._anchor_lost or self.forced["pos_lost"]), wins[0], wins[1],
+            n, k0, k0 - self._anchor_k, dt, *anchor, ns_l, ns_r, *const[4:13], nsl, nz, nx, ny,
+            pax, pay, bool(self._anchor_lost or self.forced["pos_lost"]), *const[13:],
             float(self.x), float(self.y), float(self.th), phl, phr, xs, ys, ths)
         log_every = self.log_every
         for i in range((-(k0 + 1)) % log_every, n, log_every):
@@ -367,6 +367,34 @@ class Simulator:
         self.phi = np.array([phl, phr])
         self._sample_in(k0 + 1, end, xs, ys, ths)
         self.k = end
+
+    def _kernel_constants(self) -> tuple:
+        """``kernel.steps``' arguments that are fixed for a run, as floats and bools (and
+        its four switches first: slip sigma, position sensor on, its slip, its noise)."""
+        err, ps = self.err, self.sens["position"]
+        pos_on = bool(ps["enabled"])
+        sig = float(err["slip_sigma"])
+        pslip = float(ps["slip"]) if pos_on else 0.0
+        nz = float(ps["noise_m_per_sqrt_m"]) if pos_on else 0.0
+        dmax = float(err["delta_max_m_s"])
+        return (sig, pos_on, pslip, nz,
+                float(self.scale_l), float(self.scale_r), float(self.track_true), dmax,
+                float(err["delta_period_s"]) if dmax > 0 else 1.0, float(self._delta_phase),
+                pos_on, 1 + float(ps["scale_error"]), pslip) + self._lost_windows
+
+    def _kernel_anchor_params(self) -> tuple:
+        """``kernel.steps``' arguments fixed from one anchor (new inputs) to the next."""
+        dt = self.dt
+        stiction = float(self.cfg["stiction_m_s"])
+        (inp_l, inp_r), (w0_l, w0_r) = self._inputs, self._anchor_w.tolist()
+        tg_l, tg_r = float(inp_l.target_m_s), float(inp_r.target_m_s)
+        tau_l, tau_r = self._tau(inp_l), self._tau(inp_r)
+        a_l, a_r = math.exp(-dt / tau_l), math.exp(-dt / tau_r)
+        return (tg_l, tg_r, w0_l - tg_l, w0_r - tg_r, a_l, a_r,
+                tau_l * (1.0 - a_l), tau_r * (1.0 - a_r),
+                stiction > 0 and tg_l == 0.0, stiction > 0 and tg_r == 0.0, stiction,
+                float(self.err["slip_sigma"]), float(self._anchor_slip[0]),
+                float(self._anchor_slip[1]))
 
     # -- patches and windows ------------------------------------------------------------
     def _patch_hits(self, kind: str) -> list[dict]:

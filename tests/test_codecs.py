@@ -278,6 +278,35 @@ def test_random_streams_never_raise_and_stay_bounded(make, data, split):
     d.reset()
 
 
+@pytest.mark.parametrize("make", ANY_DEFRAMER)
+@given(pieces=st.lists(st.one_of(board2_replies.map(lambda r: r.encode()),
+                                 st.builds(lambda **f: board1.Reply(**f).encode(),
+                                           seq=st.integers(0, 15), enc1=u16, enc2=u16),
+                                 st.builds(lambda **f: board1.Command(**f).encode(),
+                                           seq=st.integers(0, 15), pwm1=u8),
+                                 st.binary(max_size=4)), max_size=8),
+       flip=st.integers(0, 400))
+@settings(max_examples=200)
+def test_a_chunk_gives_the_events_of_its_bytes(make, pieces, flip):
+    """A chunk read at one time (the whole-frame path) gives exactly the events of the
+    same bytes fed one by one at that time, good frames, garbage and bad CHKs alike."""
+    data = bytearray(b"".join(pieces))
+    if data and flip < 8 * len(data):
+        data[flip // 8 % len(data)] ^= 1 << (flip % 8)
+    whole, bytewise = make(), make()
+    a = whole.feed(bytes(data), 0.5)
+    b = [e for x in data for e in bytewise.feed(bytes([x]), 0.5)]
+    merged: list = []  # byte by byte, stray bytes come one event per byte: merge them
+    for e in b:
+        if merged and isinstance(e, StrayBytesDiscarded) and isinstance(
+                merged[-1], StrayBytesDiscarded):
+            merged[-1] = StrayBytesDiscarded(merged[-1].raw + e.raw, merged[-1].t)
+        else:
+            merged.append(e)
+    assert a == merged
+    assert whole.pending == bytewise.pending
+
+
 @given(garbage=st.binary(max_size=60), r=board2_replies)
 @settings(max_examples=300)
 def test_valid_frame_after_garbage_is_recovered_board2(garbage, r):
