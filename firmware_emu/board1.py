@@ -73,8 +73,10 @@ class Board1Core:
         return self.deframer.completes(b)
 
     def next_deadline(self) -> float | None:
-        ds = [d for d in (self.deframer.next_deadline(), self.watchdog_at) if d is not None]
-        return min(ds) if ds else None
+        a, b = self.deframer.next_deadline(), self.watchdog_at
+        if a is None or b is None:
+            return b if a is None else a
+        return a if a < b else b
 
     def handle_timer(self, now: float) -> list[Output]:
         out: list[Output] = []
@@ -83,6 +85,9 @@ class Board1Core:
 
     # -- internals --------------------------------------------------------------------
     def _expire(self, now: float, out: list[Output]) -> None:
+        dl = self.next_deadline()
+        if dl is None or now < dl:  # nothing due (every byte asks: the usual answer)
+            return
         for ev in self.deframer.handle_timer(now):
             self._event(ev, out)
         if self.watchdog_at is not None and now >= self.watchdog_at:

@@ -15,6 +15,8 @@ import math
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+from .kernels import joseph_identity
+
 
 def wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
@@ -117,17 +119,14 @@ class PaperEKF(ExtendedKalmanFilter):
         it sets) for H = the ``rows`` of I: P H^T is P's columns, H P H^T its block.
         Checked against filterpy's own update to 1e-12 (tests/test_master.py).  It skips
         what the general update pays for nothing here: scipy's checked inverse of S
-        (numpy's instead), the products with H (none at all when every measurement is
-        valid), the deep copy of z.  Measured with ``correct``: 26 -> 15 us a call with
-        all three measurements, 29 -> 24 us with two."""
+        (numpy's instead), the products with H, the deep copy of z; with every
+        measurement valid (H = I) it is one compiled call (``kernels.joseph_identity``).
+        Measured with ``correct``: 26 -> 5 us a call with all three measurements, 29 ->
+        24 us with two."""
         _, _, R, residual = model
         P = self.P
-        if len(rows) == 3:  # H = I, the usual case: no indexing at all
-            self.S = P + R
-            self.SI = np.linalg.inv(self.S)
-            K = self.K = P @ self.SI
-            self.y = residual(z, self.x)
-            I_KH = self._I - K
+        if len(rows) == 3:  # H = I, the usual case: one compiled call
+            self.x, self.P, self.S, self.SI, self.K, self.y = joseph_identity(self.x, P, z, R)
         else:
             idx = list(rows)
             PHT = P[:, idx]
@@ -137,8 +136,8 @@ class PaperEKF(ExtendedKalmanFilter):
             self.y = residual(z, self.x[idx])
             I_KH = self._I.copy()
             I_KH[:, idx] -= K
-        self.x = self.x + K @ self.y
-        self.P = I_KH @ P @ I_KH.T + K @ R @ K.T
+            self.x = self.x + K @ self.y
+            self.P = I_KH @ P @ I_KH.T + K @ R @ K.T
         self._log_likelihood = self._likelihood = self._mahalanobis = None
         self.z = z.copy()
         self.x_post = self.x.copy()

@@ -33,7 +33,7 @@ from protocols.errors import HilError, LinkError
 from protocols.link import Clock
 from protocols.link.transport import Transport
 
-from .avoidance import Avoidance, nearest, wrap
+from .avoidance import Avoidance, Obstacle, nearest, wrap
 from .controllers import Observation, RobotParams, make_controller
 from .drivers import Board1Driver, Board2Driver, probe
 
@@ -109,6 +109,15 @@ def command_from_velocities(seq: int, v_right_pct: float, v_left_pct: float,
                           pwm2=duty_for(v_right_pct, min_duty))
 
 
+def _cell(v: object) -> object:
+    """A telemetry value: floats to 6 decimals, None and NaN empty, the rest as it is."""
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return "" if v != v else f"{v:.6f}"  # v != v: NaN
+    return v
+
+
 class Master:
     def __init__(self, cfg: MasterConfig, com1: Transport, com2: Transport, vision,  # noqa: ANN001
                  ir=None) -> None:  # noqa: ANN001 - anything with latest() -> nine ranges
@@ -117,6 +126,8 @@ class Master:
         self.b1 = Board1Driver(com1)
         self.b2 = Board2Driver(com2)
         self.vision = vision
+        self._seen: object = None  # the last vision frame looked at, and its nearest point
+        self._nearest: Obstacle | None = None
         self.clock = Clock()
         self.ctrl = make_controller(cfg.controller, RobotParams(cfg.track_m, cfg.top_speed_m_s))
         if self.ctrl.needs_ir and ir is None:
@@ -280,7 +291,10 @@ class Master:
             x, y, th = (float(v) for v in self.ekf.x)
             dgoal = math.hypot(cfg.goal[0] - x, cfg.goal[1] - y)
             theta_g = math.atan2(cfg.goal[1] - y, cfg.goal[0] - x)
-            ob = nearest(self.vision.latest())
+            pts = self.vision.latest()
+            if pts is not self._seen:  # a new frame (the sources hand the same one again)
+                self._seen, self._nearest = pts, nearest(pts)
+            ob = self._nearest
             theta_avoid = self.avoid.theta_avoid(t_k - t0, th, theta_g, ob, dgoal)
             theta_err = math.degrees(wrap(th - theta_avoid))
             obs = Observation(t_k - t0, x, y, th, cfg.goal, cfg.start, dgoal, theta_g, theta_err,
@@ -308,12 +322,11 @@ class Master:
 
     def _row(self, t, k, mx, my, mth, dgoal, terr, vr, vl, cmd, ms1, ms2, r1, r2, down, ob,
              cms) -> None:  # noqa: ANN001
-        o, e = self.odo.x, self.ekf.x  # type: ignore[union-attr]
-        f = lambda v: "" if v is None or (isinstance(v, float) and math.isnan(v)) else (  # noqa: E731
-            f"{v:.6f}" if isinstance(v, float) else v)
+        o, e = self.odo.x.tolist(), self.ekf.x.tolist()  # type: ignore[union-attr]
+        f = _cell
         self._writer.writerow([  # type: ignore[union-attr]
-            f"{t:.6f}", k, f(o[0]), f(o[1]), f(o[2]), f(float(e[0])), f(float(e[1])),
-            f(float(e[2])), f(mx), f(my), f(mth), f(dgoal), f(terr), f(vr), f(vl), cmd.seq,
+            f"{t:.6f}", k, f(o[0]), f(o[1]), f(o[2]), f(e[0]), f(e[1]),
+            f(e[2]), f(mx), f(my), f(mth), f(dgoal), f(terr), f(vr), f(vl), cmd.seq,
             cmd.dir1, cmd.dir2, cmd.brake, cmd.pwm1, cmd.pwm2, f(ms1), f(ms2),
             int(r1 is not None), int(r2 is not None), r1.wdt if r1 else "",
             r1.cerr if r1 else "", r2.hdg_invalid if r2 else "", r2.pos_lost if r2 else "",

@@ -75,15 +75,21 @@ class SimVision:
 
     def __init__(self, rig) -> None:  # noqa: ANN001 - firmware_emu.rig.Rig
         self.rig = rig
+        self._frame: np.ndarray | None = None  # the camera's latest frame, as read
+        self._points = np.zeros((1, 3))
 
     async def start(self) -> None:
         return None
 
     def latest(self) -> np.ndarray:
+        """The latest frame's points; the same array until the camera takes a new frame
+        (15 Hz, read at 50 Hz: the master need not look at an unchanged frame twice)."""
         pts = self.rig.sim.read.stereo
-        if len(pts) == 0:
-            return np.zeros((1, 3))  # the paper's (0, 0, 0): no obstacle
-        return np.c_[pts, np.zeros(len(pts))]
+        if pts is not self._frame:
+            self._frame = pts
+            self._points = (np.zeros((1, 3)) if len(pts) == 0  # the paper's (0, 0, 0)
+                            else np.c_[pts, np.zeros(len(pts))])
+        return self._points
 
     async def close(self) -> None:
         return None

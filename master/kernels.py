@@ -1,0 +1,68 @@
+"""The EKF's update for H = I, compiled with numba (plain Python where numba is not).
+
+Every control cycle with the position sensor and the compass both valid updates the
+3-state EKF with H = I.  In numpy that is some twenty calls on 3x3 arrays, each
+costing more than its arithmetic; here it is one call.  The arithmetic is filterpy's
+``ExtendedKalmanFilter.update`` (Joseph form) written out, with S inverted by its
+adjugate; tests/test_master.py checks it against filterpy's own update to 1e-12.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+try:
+    if os.environ.get("HIL_NO_JIT"):
+        raise ImportError("HIL_NO_JIT is set")
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is a dependency; this is the escape hatch
+    def njit(*_args, **_kwargs):  # noqa: ANN002, ANN003, ANN201
+        return lambda fn: fn
+
+
+@njit(cache=True)
+def joseph_identity(x: np.ndarray, P: np.ndarray, z: np.ndarray,  # noqa: N803
+                    R: np.ndarray) -> tuple:  # noqa: N803
+    """x, P, S, S^-1, K and the residual y after measuring z = (x, y, heading) with
+    covariance R; the heading residual is wrapped to (-pi, pi]."""
+    S = P + R  # noqa: N806
+    a, b, c = S[0, 0], S[0, 1], S[0, 2]
+    d, e, f = S[1, 0], S[1, 1], S[1, 2]
+    g, h, k = S[2, 0], S[2, 1], S[2, 2]
+    c00, c01, c02 = e * k - f * h, c * h - b * k, b * f - c * e
+    det = a * c00 + d * c01 + g * c02
+    SI = np.empty((3, 3))  # noqa: N806
+    SI[0, 0], SI[0, 1], SI[0, 2] = c00 / det, c01 / det, c02 / det
+    SI[1, 0], SI[1, 1], SI[1, 2] = (f * g - d * k) / det, (a * k - c * g) / det, (
+        c * d - a * f) / det
+    SI[2, 0], SI[2, 1], SI[2, 2] = (d * h - e * g) / det, (b * g - a * h) / det, (
+        a * e - b * d) / det
+    K = np.zeros((3, 3))  # noqa: N806
+    for i in range(3):
+        for j in range(3):
+            K[i, j] = P[i, 0] * SI[0, j] + P[i, 1] * SI[1, j] + P[i, 2] * SI[2, j]
+    y = np.empty(3)
+    y[0] = z[0] - x[0]
+    y[1] = z[1] - x[1]
+    r = z[2] - x[2]
+    y[2] = math.atan2(math.sin(r), math.cos(r))
+    xn = np.empty(3)
+    ikh = -K
+    for i in range(3):
+        xn[i] = x[i] + K[i, 0] * y[0] + K[i, 1] * y[1] + K[i, 2] * y[2]
+        ikh[i, i] += 1.0
+    A = np.zeros((3, 3))  # noqa: N806  (I - KH) P
+    B = np.zeros((3, 3))  # noqa: N806  K R
+    for i in range(3):
+        for j in range(3):
+            A[i, j] = ikh[i, 0] * P[0, j] + ikh[i, 1] * P[1, j] + ikh[i, 2] * P[2, j]
+            B[i, j] = K[i, 0] * R[0, j] + K[i, 1] * R[1, j] + K[i, 2] * R[2, j]
+    Pn = np.zeros((3, 3))  # noqa: N806
+    for i in range(3):
+        for j in range(3):
+            Pn[i, j] = (A[i, 0] * ikh[j, 0] + A[i, 1] * ikh[j, 1] + A[i, 2] * ikh[j, 2]
+                        + B[i, 0] * K[j, 0] + B[i, 1] * K[j, 1] + B[i, 2] * K[j, 2])
+    return xn, Pn, S, SI, K, y
