@@ -62,6 +62,14 @@ class Board1Core:
     # -- the sans-I/O interface ---------------------------------------------------------
     def receive(self, data: bytes, times: list[float]) -> list[Output]:
         out: list[Output] = []
+        dl, gap = self.next_deadline(), self.deframer.gap_timeout_s
+        if (len(data) > 1 and (dl is None or dl > times[-1])
+                and (gap is None or times[-1] - times[0] < gap)):
+            # nothing falls due while these bytes come in (no watchdog, no partial-frame
+            # timeout: they span less than one): one feed, the same events as byte by byte
+            for ev in self.deframer.feed(data, times):
+                self._event(ev, out)
+            return out
         for b, t in zip(data, times, strict=True):
             self._expire(t, out)
             for ev in self.deframer.feed_byte(b, t):
@@ -71,6 +79,10 @@ class Board1Core:
     def acts_on(self, b: int) -> bool:
         """Does byte ``b`` complete something that touches the world?"""
         return self.deframer.completes(b)
+
+    def quiet(self, data: bytes) -> int:
+        """How many leading bytes of ``data`` touch nothing (they only extend a frame)."""
+        return self.deframer.quiet(data)
 
     def next_deadline(self) -> float | None:
         a, b = self.deframer.next_deadline(), self.watchdog_at

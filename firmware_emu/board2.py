@@ -49,6 +49,9 @@ class Board2Core:
     def acts_on(self, b: int) -> bool:
         return True
 
+    def quiet(self, data: bytes) -> int:
+        return 0  # every byte is a request
+
     def next_deadline(self) -> float | None:
         return None
 

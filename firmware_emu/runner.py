@@ -30,6 +30,7 @@ from .faults import FaultInjector
 class Core(Protocol):
     def receive(self, data: bytes, times: list[float]) -> list[tuple[bytes, float]]: ...
     def acts_on(self, b: int) -> bool: ...
+    def quiet(self, data: bytes) -> int: ...
     def next_deadline(self) -> float | None: ...
     def handle_timer(self, now: float) -> list[tuple[bytes, float]]: ...
 
@@ -92,9 +93,19 @@ class BoardRunner:
         pending, core, faults = self._pending, self.core, self.faults
         while pending:
             b, t = pending[0]
-            if now < t and core.acts_on(b):
-                self._wait = loop.call_at(t, self._waited)
-                break
+            if now < t:
+                if faults is None and len(pending) > 1:
+                    # the bytes that only extend a frame go in together (one call, not
+                    # one per byte); the faults' freeze windows are judged byte by byte
+                    data = bytes([p[0] for p in pending])
+                    k = core.quiet(data)
+                    if k > 1:
+                        batch = [pending.popleft()[1] for _ in range(k)]
+                        self._emit(core.receive(data[:k], batch))
+                        continue
+                if core.acts_on(b):
+                    self._wait = loop.call_at(t, self._waited)
+                    break
             pending.popleft()
             if faults is not None and faults.frozen(t):
                 faults.log.add(t, faults.port, "freeze", ignored=b)

@@ -54,6 +54,10 @@ class Deframer:
         self._stray_t = 0.0
 
     @property
+    def gap_timeout_s(self) -> float | None:
+        return self._gap
+
+    @property
     def pending(self) -> bytes:
         """Bytes of the partial frame held now (at most one frame length)."""
         return bytes(self._buf)
@@ -63,6 +67,22 @@ class Deframer:
         if self._buf:
             return len(self._buf) + 1 >= self._need
         return self._lengths.get(b) == 1
+
+    def quiet(self, data: bytes | bytearray) -> int:
+        """How many leading bytes of ``data`` would be taken without completing a frame
+        candidate (no checksum decision, no event but stray bytes): a receiver may feed
+        them at once, before their time.  Exact: only a completed candidate can fail."""
+        held, need = len(self._buf), self._need
+        for i, b in enumerate(data):
+            if held == 0:
+                n = self._lengths.get(b)
+                if n is None:
+                    continue  # a stray byte: discarded, nothing completes
+                need = n
+            held += 1
+            if held >= need:
+                return i
+        return len(data)
 
     def next_deadline(self) -> float | None:
         """When ``handle_timer`` must be called to drop a partial frame, or None."""

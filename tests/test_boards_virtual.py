@@ -328,3 +328,69 @@ def test_runner_timers_follow_the_core_deadline_as_bytes_move_it():
 
     t0, held, after = run(main, virtual=True)
     assert held == 0 and after == 1
+
+
+# -- bytes in batches ------------------------------------------------------------------
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_streams = st.lists(st.one_of(
+    st.builds(lambda **f: board1.Command(**f).encode(), seq=st.integers(0, 15),
+              dir1=st.integers(0, 1), pwm1=st.integers(0, 255), pwm2=st.integers(0, 255)),
+    st.binary(min_size=1, max_size=6)), min_size=1, max_size=6)
+
+
+@given(pieces=_streams, gaps=st.lists(st.sampled_from([T, T, T, 0.004, 0.005, 0.0051, 0.09,
+                                                         0.2]), min_size=40, max_size=40),
+       flip=st.integers(0, 2000))
+@settings(max_examples=250, deadline=None)
+def test_board1_takes_a_chunk_as_it_takes_its_bytes(pieces, gaps, flip):
+    """Board1Core.receive of a chunk (the runner's quiet prefix, or any chunk) gives the
+    outputs, bridges and counts of the same bytes received one by one: partial-frame
+    timeouts, bad CHKs and the watchdog included."""
+    data = bytearray(b"".join(pieces))[:40]
+    if flip < 8 * len(data):
+        data[flip // 8] ^= 1 << (flip % 8)
+    times, t = [], 1.0
+    for g in gaps[:len(data)]:
+        t += g
+        times.append(t)
+    a, b = Board1Core(ScriptedDrive()), Board1Core(ScriptedDrive())
+    a.receive(board1.Command(seq=1, dir1=1, pwm1=100).encode(), [0.99] * 5)  # driving: the
+    b.receive(board1.Command(seq=1, dir1=1, pwm1=100).encode(), [0.99] * 5)  # watchdog runs
+    out_a, out_b = [], []
+    for i in range(0, len(data), 7):  # chunks of 7 against single bytes
+        out_a += a.receive(bytes(data[i:i + 7]), times[i:i + 7])
+    for i, x in enumerate(data):
+        out_b += b.receive(bytes([x]), [times[i]])
+    assert out_a == out_b
+    assert a.drive.calls == b.drive.calls
+    assert a.stats == b.stats and (a.cerr, a.wdt, a.watchdog_at) == (b.cerr, b.wdt,
+                                                                       b.watchdog_at)
+    assert a.deframer.pending == b.deframer.pending
+
+
+def test_board1_chunk_across_the_watchdog_reports_wdt():
+    """The watchdog falls due inside a chunk: it trips before the command that ends the
+    chunk, which then reports WDT, as byte by byte."""
+    for whole in (True, False):
+        core = Board1Core(ScriptedDrive())
+        core.receive(board1.Command(seq=1, dir1=1, pwm1=100).encode(), [1.0] * 5)
+        raw = board1.Command(seq=2, dir1=1, pwm1=90).encode()
+        times = [1.098 + i * T for i in range(5)]  # the watchdog is due at 1.100
+        out = (core.receive(raw, times) if whole else
+               [o for i, x in enumerate(raw) for o in core.receive(bytes([x]), [times[i]])])
+        assert board1.Reply.decode(out[0][0]).wdt == 1, whole
+        assert core.drive.calls[1][4] == 0  # the trip: coast, then the new command
+
+
+@given(data=st.lists(st.one_of(st.sampled_from([0xA5, 0xA5, 0x5A, 0x00]),
+                               st.integers(0, 255)), max_size=30).map(bytes))
+@settings(max_examples=300)
+def test_a_quiet_prefix_completes_nothing(data):
+    d = board1.command_deframer(gap_timeout_s=None)
+    k = d.quiet(data)
+    from protocols.events import StrayBytesDiscarded
+    assert all(isinstance(e, StrayBytesDiscarded) for e in d.feed(data[:k], 0.0))
+    if k < len(data):  # the next byte decides a candidate: a frame or a bad CHK
+        assert any(not isinstance(e, StrayBytesDiscarded) for e in d.feed(data[k:k + 1], 0.0))
