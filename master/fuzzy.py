@@ -141,15 +141,27 @@ class RuleTable:
         self._ci = np.array([self.col_bank.names.index(c) for _, c, _ in self.rules])
         self._py_rules = list(zip(self._ri.tolist(), self._ci.tolist(), self._centres.tolist(),
                                   strict=True))
+        # the rules by antecedent pair, for the scalar path (rules are in row-major order)
+        self._by_row: dict[int, list[tuple[int, float]]] = {}
+        for ri, ci, centre in self._py_rules:
+            self._by_row.setdefault(ri, []).append((ci, centre))
 
     def defuzz_scalar(self, mu_row: list[float], mu_col: list[float]) -> float:
-        """``defuzz(strengths(...))`` for one input pair, in plain Python (eq. 23)."""
+        """``defuzz(strengths(...))`` for one input pair, in plain Python (eq. 23).  Only
+        the rules whose two antecedents both fire are summed, in rule order: the others
+        add exact zeros (of 28 rules, one input pair fires four at most)."""
         num = den = 0.0
-        for ri, ci, centre in self._py_rules:
-            a, b = mu_row[ri], mu_col[ci]
-            w = a if a < b else b
-            num += centre * w
-            den += w
+        for ri, row in self._by_row.items():
+            a = mu_row[ri]
+            if a <= 0.0:
+                continue
+            for ci, centre in row:
+                b = mu_col[ci]
+                if b <= 0.0:
+                    continue
+                w = a if a < b else b
+                num += centre * w
+                den += w
         return num / den if den > 0 else 0.0
 
     def strengths(self, mu_row: np.ndarray, mu_col: np.ndarray) -> np.ndarray:

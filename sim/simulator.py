@@ -149,6 +149,9 @@ class Simulator:
         self._periods = {name: max(1, round(1.0 / (s[name]["rate_hz"] * self.dt)))
                          for name in ("compass", "stereo", "ir", "sonar", "gyro")}
         self._hist_len = self._periods["gyro"] + 2
+        self._sampled = [(name, n) for name, n in self._periods.items()
+                         if s[name]["enabled"]]  # the sensors switched on, with periods
+        self._gyro_on = bool(s["gyro"]["enabled"])
         self._th_hist = [th0]
         self._th_hist_end = 0
         self._sample_all(0)
@@ -429,13 +432,12 @@ class Simulator:
                    ths: Sequence[float]) -> None:
         """Each sensor's latest sample in steps k0..k1 (only the latest can be read; every
         sample's noise is indexed by its sample number, so skipping is exact)."""
-        tail = ths[-self._hist_len:]
-        self._th_hist = (self._th_hist + (tail.tolist() if isinstance(tail, np.ndarray)
-                                          else list(tail)))[-self._hist_len:]
-        self._th_hist_end = k1
-        for name, n in self._periods.items():
-            if not self.sens[name]["enabled"]:
-                continue
+        if self._gyro_on:  # only the gyro looks back at the heading
+            tail = ths[-self._hist_len:]
+            self._th_hist = (self._th_hist + (tail.tolist() if isinstance(tail, np.ndarray)
+                                              else list(tail)))[-self._hist_len:]
+            self._th_hist_end = k1
+        for name, n in self._sampled:
             ks = (k1 // n) * n
             if ks < k0:
                 continue
