@@ -15,7 +15,7 @@ import math
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from .kernels import joseph_identity
+from .kernels import joseph_identity, motion
 
 
 def wrap(a: float) -> float:
@@ -71,33 +71,21 @@ class PaperEKF(ExtendedKalmanFilter):
         self.x = np.array([x0, y0, th0], dtype=float)
         self.P = np.diag([1e-4, 1e-4, math.radians(2) ** 2])
         self.Q_sys = np.diag(q)
-        self._q_sys = self.Q_sys.tolist()
         self.k_wheel = k_wheel  # wheel increment sd per metre travelled (slip, diameter)
         self.count_var = count_m ** 2 / 12  # encoder quantisation
         self.R_full = np.diag([sigma_xy_m ** 2, sigma_xy_m ** 2, sigma_theta_rad ** 2])
-        self._u = np.zeros(2)
+        self._x_pred = self.x.copy()  # f(x, u), for predict_x
         self._by_rows: dict[tuple[int, ...], tuple] = {}  # H, R, Hx, residual per row set
 
     def predict_x(self, u: np.ndarray | int = 0) -> None:  # type: ignore[override]
-        self.x = f(self.x, self._u, self.b)
+        self.x = self._x_pred
 
     def predict_wheels(self, dR: float, dL: float) -> None:
-        """filterpy's ``predict`` with F = A and Q = B Gamma B^T + Q_sys (eqs. 13-16); A, B
-        and Q are ``jacobians`` and that product written out in floats (checked against
-        them in tests/test_master.py): 16 -> 11 us a call."""
-        self._u = np.array([dR, dL])
-        b = self.b
-        dD = (dR + dL) / 2
-        phi = float(self.x[2]) + (dR - dL) / (2 * b)
-        s, c = math.sin(phi), math.cos(phi)
-        g1 = (self.k_wheel * abs(dR)) ** 2 + self.count_var
-        g2 = (self.k_wheel * abs(dL)) ** 2 + self.count_var
-        k = dD / (2 * b)
-        B = ((c / 2 - k * s, c / 2 + k * s), (s / 2 + k * c, s / 2 - k * c), (1 / b, -1 / b))
-        qs = self._q_sys
-        self.F = np.array([[1.0, 0.0, -dD * s], [0.0, 1.0, dD * c], [0.0, 0.0, 1.0]])
-        self.Q = np.array([[B[i][0] * B[j][0] * g1 + B[i][1] * B[j][1] * g2 + qs[i][j]
-                            for j in range(3)] for i in range(3)])
+        """filterpy's ``predict`` with x- = f(x, u), F = A and Q = B Gamma B^T + Q_sys
+        (eqs. 13-16), the three computed by one compiled call (``kernels.motion``: ``f``
+        and ``jacobians`` written out; checked against them in tests/test_master.py)."""
+        self._x_pred, self.F, self.Q = motion(self.x, float(dR), float(dL), self.b,
+                                              self.k_wheel, self.count_var, self.Q_sys)
         self.predict()
         self.x[2] = wrap(self.x[2])
 

@@ -1,4 +1,5 @@
-"""The EKF's update for H = I, compiled with numba (plain Python where numba is not).
+"""The EKF's prediction and its update for H = I, compiled with numba (plain Python
+where numba is not).
 
 Every control cycle with the position sensor and the compass both valid updates the
 3-state EKF with H = I.  In numpy that is some twenty calls on 3x3 arrays, each
@@ -21,6 +22,36 @@ try:
 except ImportError:  # pragma: no cover - numba is a dependency; this is the escape hatch
     def njit(*_args, **_kwargs):  # noqa: ANN002, ANN003, ANN201
         return lambda fn: fn
+
+
+@njit(cache=True)
+def motion(x: np.ndarray, dR: float, dL: float, b: float, k_wheel: float,  # noqa: N803
+           count_var: float, q_sys: np.ndarray) -> tuple:  # noqa: N803
+    """f(x, u), A and B Gamma B^T + Q_sys (Choomuang eqs. 12-16), in the operations of
+    ``estimation.f`` and ``estimation.jacobians``."""
+    dD = (dR + dL) / 2  # noqa: N806
+    dth = (dR - dL) / b
+    phi = x[2] + dth / 2
+    xn = np.empty(3)
+    xn[0] = x[0] + dD * math.cos(phi)
+    xn[1] = x[1] + dD * math.sin(phi)
+    xn[2] = x[2] + dth
+    phj = x[2] + (dR - dL) / (2 * b)
+    s, c = math.sin(phj), math.cos(phj)
+    A = np.eye(3)  # noqa: N806
+    A[0, 2] = -dD * s
+    A[1, 2] = dD * c
+    B = np.empty((3, 2))  # noqa: N806
+    B[0, 0], B[0, 1] = c / 2 - dD * s / (2 * b), c / 2 + dD * s / (2 * b)
+    B[1, 0], B[1, 1] = s / 2 + dD * c / (2 * b), s / 2 - dD * c / (2 * b)
+    B[2, 0], B[2, 1] = 1 / b, -1 / b
+    g1 = (k_wheel * abs(dR)) ** 2 + count_var
+    g2 = (k_wheel * abs(dL)) ** 2 + count_var
+    Q = np.empty((3, 3))  # noqa: N806
+    for i in range(3):
+        for j in range(3):
+            Q[i, j] = B[i, 0] * g1 * B[j, 0] + B[i, 1] * g2 * B[j, 1] + q_sys[i, j]
+    return xn, A, Q
 
 
 @njit(cache=True)

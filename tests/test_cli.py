@@ -24,6 +24,7 @@ def hil(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     (["bogus"], "invalid choice: 'bogus'"),
     (["bench", "codec", "--number", "x"], "invalid int value"),
     (["rig", "--baud", "-5"], "not a positive integer"),
+    (["bench", "experiment", "--runs", "0"], "not a positive integer"),
     (["master", "--com1", "a"], "required"),
     (["run", "--scenario", "nope"], "unknown scenario"),
     ([], "required"),
@@ -46,6 +47,24 @@ def test_bench_codec_json_keys():
     d = json.loads(p.stdout)
     assert set(d["build_us"]) == set(d["parse_us"]) and "board1_command" in d["build_us"]
     assert all(v > 0 for v in d["parse_us"].values())
+
+
+def test_bench_experiment_json_keys():
+    """The figures are measured, not asserted (speed targets belong to the bench): the
+    keys are there, the speed-up is that of the runs it names, and a run is faster than
+    real time even on a loaded machine."""
+    p = hil("bench", "experiment", "--json", "--runs", "2", "--repeat", "3", timeout=120)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["virtual_speedup"] == sorted(d["virtual_speedup_runs"])[1]
+    assert d["virtual_speedup"] > 1 and d["runs_per_minute"] > 0
+    assert d["run_robot_s"] > 10 and d["first_run_speedup"] > 0
+
+
+def test_bench_experiment_names_a_failed_run():
+    p = hil("bench", "experiment", "--scenario", "nosuch")
+    assert p.returncode == 1 and "unknown scenario 'nosuch'" in p.stderr
+    assert "Traceback" not in p.stderr
 
 
 @pytest.mark.realtime
