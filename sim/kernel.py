@@ -191,3 +191,27 @@ def ray_hits(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, circles: np.n
                 if t >= 0 and u >= 0 and u <= 1 and t < best:
                     best = t
         out[i] = best if best <= max_range else inf
+
+
+@njit(cache=True)
+def stereo_points(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, circles: np.ndarray,
+                  segments: np.ndarray, cast_range: float, noise: np.ndarray, k_depth: float,
+                  min_range: float, max_range: float, cos_rel: np.ndarray,
+                  sin_rel: np.ndarray) -> np.ndarray:
+    """The stereo camera's points (forward, left) in the robot frame: each ray's range
+    (``ray_hits``) plus depth noise growing with its square, kept within the camera's
+    range, at the ray's bearing (cos/sin of the bearings given)."""
+    n = len(dx)
+    rng = np.empty(n)
+    ray_hits(ox, oy, dx, dy, circles, segments, cast_range, rng)
+    out = np.empty((n, 2))
+    m = 0
+    for i in range(n):
+        r = rng[i]
+        w = r if math.isfinite(r) else 0.0
+        r = r + k_depth * w ** 2 * noise[i]
+        if math.isfinite(r) and r >= min_range and r <= max_range:
+            out[m, 0] = r * cos_rel[i]
+            out[m, 1] = r * sin_rel[i]
+            m += 1
+    return out[:m].copy()

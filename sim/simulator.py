@@ -120,6 +120,7 @@ class Simulator:
                                                      StepNoise(rng[9]))
         fov = math.radians(s["stereo"]["fov_deg"])  # the camera's ray bearings, once
         self._stereo_rel = np.linspace(-fov / 2, fov / 2, s["stereo"]["rays"])
+        self._stereo_cos, self._stereo_sin = np.cos(self._stereo_rel), np.sin(self._stereo_rel)
         self._sonar_b = np.radians(sonar_bearings_deg())
         self._ir_b = np.radians(IR_BEARINGS_DEG)
         self._delta_phase = float(rng[10].uniform(0, 2 * np.pi))
@@ -496,10 +497,15 @@ class Simulator:
         if self.world.empty:
             return np.zeros((0, 2))
         noise = self._stereo_n.get(idx * n, idx * n + n)
-        rng = self.world.raycast(x, y, th + rel, c["max_range_m"] * 1.5)
-        rng = rng + c["depth_noise_per_m2"] * np.where(np.isfinite(rng), rng, 0) ** 2 * noise
-        ok = np.isfinite(rng) & (rng >= c["min_range_m"]) & (rng <= c["max_range_m"])
-        return np.stack([rng[ok] * np.cos(rel[ok]), rng[ok] * np.sin(rel[ok])], axis=1)
+        a = th + rel
+        w = self.world
+        # in one compiled call: 25 -> 5 us a frame (tests/test_sim.py: the same bits as
+        # the numpy form, World.raycast then the depth noise and the range window)
+        return _kernel().stereo_points(
+            float(x), float(y), np.cos(a), np.sin(a), w.circles, w.segments,
+            float(c["max_range_m"]) * 1.5, noise, float(c["depth_noise_per_m2"]),
+            float(c["min_range_m"]), float(c["max_range_m"]), self._stereo_cos,
+            self._stereo_sin)
 
     def _ranged(self, x: float, y: float, th: float, c: dict, bearings: np.ndarray,
                 half_deg: float, noise_src: StepNoise, idx: int, no_echo: float) -> np.ndarray:

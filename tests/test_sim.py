@@ -450,6 +450,30 @@ def test_raycast_kernel_gives_the_vectorised_bits(name, engine):
     assert hits > 1000  # the rays do meet the obstacles
 
 
+@pytest.mark.parametrize("name", ["default", "it2-obstacles", "corridor"])
+def test_stereo_kernel_gives_the_vectorised_bits(name, engine):
+    """The camera's points: the numpy form (raycast, depth noise, range window, bearings)
+    and the compiled one agree to the bit."""
+    if engine != "scalar":
+        pytest.skip("one engine is enough")
+    sim = Simulator(load_scenario(name), seed=4, engine="scalar")
+    c = sim.sens["stereo"]
+    rel, n = sim._stereo_rel, c["rays"]
+    rng_ = np.random.default_rng(3)
+    seen = 0
+    for idx in range(300):
+        x, y, th = rng_.uniform(-0.5, 4.5), rng_.uniform(-1, 2.5), rng_.uniform(-3.1, 3.1)
+        got = sim._stereo(x, y, th, c, idx)
+        noise = sim._stereo_n.get(idx * n, idx * n + n)
+        r = _raycast_numpy(sim.world, x, y, th + rel, c["max_range_m"] * 1.5)
+        r = r + c["depth_noise_per_m2"] * np.where(np.isfinite(r), r, 0) ** 2 * noise
+        ok = np.isfinite(r) & (r >= c["min_range_m"]) & (r <= c["max_range_m"])
+        want = np.stack([r[ok] * np.cos(rel[ok]), r[ok] * np.sin(rel[ok])], axis=1)
+        assert got.shape == want.shape and np.array_equal(got, want)
+        seen += len(got)
+    assert seen > 20  # the camera does see the obstacles from some of the poses
+
+
 def test_unknown_engine_is_refused():
     with pytest.raises(ValueError, match="numpy or scalar"):
         Simulator(load_scenario("default"), engine="numba")
