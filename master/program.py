@@ -62,7 +62,7 @@ class MasterConfig:
     min_duty: float = 0.06
     give_up_s: float = 3.0
     sequential: bool = False  # service the ports one after the other (bench only)
-    telemetry: IO[str] | None = None
+    telemetry: IO[str] | list | None = None  # CSV text, or a list to append rows of values to
     log: Callable[[str], None] = field(default=lambda _m: None)
 
 
@@ -136,7 +136,12 @@ class Master:
         self.count_m = math.pi * cfg.wheel_diameter_m / cfg.counts_per_rev
         self.odo: Odometry | None = None
         self.ekf: PaperEKF | None = None
-        self._writer = csv.writer(cfg.telemetry) if cfg.telemetry is not None else None
+        # telemetry: CSV text on a stream, or (a list) rows of values for an in-process
+        # consumer (the experiments), which then need not format and parse back the text
+        self._rows: list[list] | None = cfg.telemetry if isinstance(cfg.telemetry,
+                                                                    list) else None
+        self._writer = (csv.writer(cfg.telemetry) if cfg.telemetry is not None
+                        and self._rows is None else None)
         self.stop_requested = asyncio.Event()
         self.stop_sent = False
         self._seq = 0
@@ -184,6 +189,8 @@ class Master:
     async def run(self) -> MasterResult:
         if self._writer is not None:
             self._writer.writerow(TELEMETRY_COLUMNS)
+        if self._rows is not None:
+            self._rows.append(list(TELEMETRY_COLUMNS))
         t_start = self.clock.now()
         try:
             await self.startup()
@@ -309,7 +316,7 @@ class Master:
                 cmd = command_from_velocities(self._next_seq(), vr, vl, cfg.min_duty)
             cms = (time.perf_counter() - w0) * 1000
             compute_ms.append(cms)
-            if self._writer is not None:
+            if self._writer is not None or self._rows is not None:
                 self._row(t_k, k, mx, my, mth, dgoal, theta_err, vr, vl, cmd, ms1, ms2, r1, r2,
                           bool(down_since), ob, cms)
             k += 1
@@ -323,13 +330,17 @@ class Master:
     def _row(self, t, k, mx, my, mth, dgoal, terr, vr, vl, cmd, ms1, ms2, r1, r2, down, ob,
              cms) -> None:  # noqa: ANN001
         o, e = self.odo.x.tolist(), self.ekf.x.tolist()  # type: ignore[union-attr]
+        row = [t, k, *o, *e, mx, my, mth, dgoal, terr, vr, vl, cmd.seq,
+               cmd.dir1, cmd.dir2, cmd.brake, cmd.pwm1, cmd.pwm2, ms1, ms2,
+               int(r1 is not None), int(r2 is not None), r1.wdt if r1 else None,
+               r1.cerr if r1 else None, r2.hdg_invalid if r2 else None,
+               r2.pos_lost if r2 else None,
+               int(down), int(self.avoid.active if self.ctrl.name == "choomuang" else
+                              self.ctrl.avoiding), ob.d_m if ob else None,
+               math.degrees(ob.bearing_rad) if ob else None, cms]
+        if self._rows is not None:
+            self._rows.append(row)
+            return
         f = _cell
-        self._writer.writerow([  # type: ignore[union-attr]
-            f"{t:.6f}", k, f(o[0]), f(o[1]), f(o[2]), f(e[0]), f(e[1]),
-            f(e[2]), f(mx), f(my), f(mth), f(dgoal), f(terr), f(vr), f(vl), cmd.seq,
-            cmd.dir1, cmd.dir2, cmd.brake, cmd.pwm1, cmd.pwm2, f(ms1), f(ms2),
-            int(r1 is not None), int(r2 is not None), r1.wdt if r1 else "",
-            r1.cerr if r1 else "", r2.hdg_invalid if r2 else "", r2.pos_lost if r2 else "",
-            int(down), int(self.avoid.active if self.ctrl.name == "choomuang" else
-                           self.ctrl.avoiding), f(ob.d_m if ob else None),
-            f(math.degrees(ob.bearing_rad) if ob else None), f"{cms:.4f}"])
+        self._writer.writerow([f"{t:.6f}", *[f(v) for v in row[1:-1]],  # type: ignore[union-attr]
+                               f"{cms:.4f}"])

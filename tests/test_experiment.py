@@ -129,3 +129,29 @@ def test_no_dask_scheduler_is_a_usage_error_and_leaves_no_empty_folder(tmp_path,
                      "tcp://127.0.0.1:9", "--out", str(out)]) == 2
     assert "no scheduler there" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_telemetry_rows_are_the_csv_columns():
+    """The experiments take the master's telemetry as rows of values; they are the CSV
+    text's columns, to its six decimals (and the same empty cells)."""
+    import io
+
+    import numpy as np
+
+    from master.closedloop import run_virtual
+    from sim import load_scenario
+    from tools.experiment import _telemetry
+
+    sc = load_scenario("default").replace(**{"scenario.duration_s": 3.0})
+    buf, rows = io.StringIO(), []
+    run_virtual(sc, seed=2, telemetry=buf)
+    run_virtual(sc, seed=2, telemetry=rows)
+    a, b = _telemetry(buf.getvalue()), _telemetry(rows)
+    assert set(a) == set(b) and len(a) > 30
+    for k in a:
+        if k == "compute_ms":  # wall-clock time: differs from run to run
+            continue
+        assert np.array_equal(np.isnan(a[k]), np.isnan(b[k])), k
+        ok = ~np.isnan(a[k])
+        assert np.allclose(a[k][ok], b[k][ok], rtol=0, atol=6e-7), k
+    assert len(a["t_monotonic"]) == 151  # 3 s at 50 Hz, both ends

@@ -38,15 +38,19 @@ class Case:
     group: str = field(default="", compare=False)
 
 
-def _telemetry(text: str) -> dict[str, np.ndarray]:
-    rows = list(csv.reader(io.StringIO(text)))
+def _telemetry(text_or_rows: str | list[list]) -> dict[str, np.ndarray]:
+    """The numeric telemetry columns, from the master's CSV text or its rows of values
+    (empty cells and None as NaN)."""
+    rows = (list(csv.reader(io.StringIO(text_or_rows))) if isinstance(text_or_rows, str)
+            else text_or_rows)
     head, body = rows[0], rows[1:]
     cols = {}
     for i, name in enumerate(head):
         vals = [r[i] for r in body]
         try:
-            cols[name] = np.array([float(v) if v != "" else np.nan for v in vals])
-        except ValueError:
+            cols[name] = np.array([float(v) if v != "" and v is not None else np.nan
+                                   for v in vals])
+        except (ValueError, TypeError):
             continue
     return cols
 
@@ -65,12 +69,12 @@ def run_serial(case: Case) -> dict[str, Any]:
     from sim import load_scenario
 
     sc = load_scenario(case.scenario)
-    buf = io.StringIO()
+    rows: list[list] = []  # the telemetry as values: no CSV text to write and parse back
     w0 = time.perf_counter()
     fn = run_realtime if case.real_time else run_virtual
-    lr = fn(sc, seed=case.seed, controller=case.controller, telemetry=buf)
+    lr = fn(sc, seed=case.seed, controller=case.controller, telemetry=rows)
     wall = time.perf_counter() - w0
-    tel = _telemetry(buf.getvalue())
+    tel = _telemetry(rows)
     t = tel["t_monotonic"]
     t_start = float(t[0])
     truth = np.array(lr.truth)  # sim time (s since the rig started), x, y, theta
