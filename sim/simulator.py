@@ -175,8 +175,11 @@ class Simulator:
         if k <= self.k:
             self.late_inputs += 1
             k = self.k + 1
-        self._pending.append((k, left, right))
-        self._pending.sort(key=lambda p: p[0])
+        if self._pending and self._pending[-1][0] > k:  # out of order: keep them sorted
+            self._pending.append((k, left, right))
+            self._pending.sort(key=lambda p: p[0])
+        else:
+            self._pending.append((k, left, right))
 
     def set_pwm(self, t: float, dir_left_fwd: bool, dir_right_fwd: bool, brake: bool,
                 duty_left: int, duty_right: int) -> None:
@@ -239,8 +242,11 @@ class Simulator:
         self._kernel_anchor = None
         self._anchor_k = self.k
         self._anchor_w = self.w.copy()
-        self._anchor_slip = (self._patch_value("slip"), self._patch_value("slip"))
-        self._anchor_lost = self._in_patch("pos_lost")
+        if self.patches:
+            self._anchor_slip = (self._patch_value("slip"), self._patch_value("slip"))
+            self._anchor_lost = self._in_patch("pos_lost")
+        else:  # no floor patches: nothing to look up
+            self._anchor_slip, self._anchor_lost = (0.0, 0.0), False
 
     def _tau(self, inp: WheelInput) -> float:
         return {"drive": self.cfg["motor_tau_s"], "coast": self.cfg["coast_tau_s"],
