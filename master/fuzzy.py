@@ -223,7 +223,8 @@ class ChoomuangFLC:
 
     def __call__(self, theta_error_deg: np.ndarray | float, d_error_m: np.ndarray | float
                  ) -> tuple[np.ndarray, np.ndarray]:
-        if np.ndim(theta_error_deg) == 0 and np.ndim(d_error_m) == 0:
+        if (isinstance(theta_error_deg, float | int) and isinstance(d_error_m, float | int)
+                or np.ndim(theta_error_deg) == 0 and np.ndim(d_error_m) == 0):
             th_s = min(max(float(theta_error_deg), -90.0), 90.0)
             d_s = min(max(float(d_error_m), 0.0), 5.0)
             mu_d, mu_th = self.right.row_bank.scalar(d_s), self.right.col_bank.scalar(th_s)

@@ -295,7 +295,7 @@ class Master:
                     self.log(f"{drv.name} link back after "
                              f"{t_k - down_since.pop(drv.name):.2f} s")
             # -- control
-            x, y, th = (float(v) for v in self.ekf.x)
+            x, y, th = self.ekf.x.tolist()
             dgoal = math.hypot(cfg.goal[0] - x, cfg.goal[1] - y)
             theta_g = math.atan2(cfg.goal[1] - y, cfg.goal[0] - x)
             pts = self.vision.latest()
