@@ -51,6 +51,7 @@ class BoardRunner:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._pending: deque[tuple[int, float]] = deque()  # bytes not yet given to the core
         self._wait: asyncio.TimerHandle | None = None  # until a frame's completion time
+        self._wait_t = 0.0
         self._timer: asyncio.TimerHandle | None = None  # the core's next deadline
         self._timer_at: float | None = None
 
@@ -105,6 +106,7 @@ class BoardRunner:
                         continue
                 if core.acts_on(b):
                     self._wait = loop.call_at(t, self._waited)
+                    self._wait_t = t
                     break
             pending.popleft()
             if faults is not None and faults.frozen(t):
@@ -121,6 +123,11 @@ class BoardRunner:
     def _arm(self) -> None:
         dl = self.core.next_deadline()
         if dl == self._timer_at and self._timer is not None:
+            return
+        if self._wait is not None and dl is not None and self._wait_t <= dl:
+            # the wait for a frame's completion comes first, and _drain arms the timer
+            # afresh then (a command's partial-frame deadline is never armed: its fifth
+            # byte completes it before)
             return
         if self._timer is not None:
             self._timer.cancel()
