@@ -15,7 +15,7 @@ import math
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from .kernels import joseph_identity, motion
+from .kernels import joseph_identity, motion, warm_up
 
 
 def wrap(a: float) -> float:
@@ -76,6 +76,7 @@ class PaperEKF(ExtendedKalmanFilter):
         self.R_full = np.diag([sigma_xy_m ** 2, sigma_xy_m ** 2, sigma_theta_rad ** 2])
         self._x_pred = self.x.copy()  # f(x, u), for predict_x
         self._by_rows: dict[tuple[int, ...], tuple] = {}  # H, R, Hx, residual per row set
+        warm_up()
 
     def predict_x(self, u: np.ndarray | int = 0) -> None:  # type: ignore[override]
         self.x = self._x_pred

@@ -97,3 +97,11 @@ def joseph_identity(x: np.ndarray, P: np.ndarray, z: np.ndarray,  # noqa: N803
             Pn[i, j] = (A[i, 0] * ikh[j, 0] + A[i, 1] * ikh[j, 1] + A[i, 2] * ikh[j, 2]
                         + B[i, 0] * K[j, 0] + B[i, 1] * K[j, 1] + B[i, 2] * K[j, 2])
     return xn, Pn, S, SI, K, y
+
+
+def warm_up() -> None:
+    """Load both kernels now (numba's cache, or a compilation the first time), with the
+    argument types of the real calls: not in the first control cycle."""
+    eye = np.eye(3)
+    motion(np.zeros(3), 0.0, 0.0, 0.2, 0.02, 1e-6, eye)
+    joseph_identity(np.zeros(3), eye, np.zeros(3), eye)

@@ -215,3 +215,17 @@ def stereo_points(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, circles:
             out[m, 1] = r * sin_rel[i]
             m += 1
     return out[:m].copy()
+
+
+def warm_up() -> None:
+    """Load every kernel now (from numba's cache, or compile it: about 2 s the first
+    time), with the argument types of the real calls, so that no timed path pays for it:
+    a board's first reply waited for it (0.5 s) and the master's start-up probe failed."""
+    z = np.zeros(0)
+    steps(0, 0, 0, 0.001, 0.0, 0.0, 0.0, 0.0, 0.9, 0.9, 0.1, 0.1, False, False, 0.0,
+          0.0, 0.0, 0.0, z, z, 1.0, 1.0, 0.2, 0.0, 1.0, 0.0, True, 1.0, 0.0, z, 0.0, z, z,
+          0.0, 0.0, False, z, z, 0.0, 0.0, 0.0, 0.0, 0.0, np.empty(0), np.empty(0),
+          np.empty(0))
+    no_circles, no_segments = np.zeros((0, 3)), np.zeros((0, 4))
+    ray_hits(0.0, 0.0, z, z, no_circles, no_segments, 1.0, np.empty(0))
+    stereo_points(0.0, 0.0, z, z, no_circles, no_segments, 1.0, z, 0.0, 0.5, 6.0, z, z)

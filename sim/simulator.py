@@ -155,6 +155,8 @@ class Simulator:
         self._gyro_on = bool(s["gyro"]["enabled"])
         self._th_hist = [th0]
         self._th_hist_end = 0
+        if engine == "scalar":
+            _kernel().warm_up()  # not on the first segment a board waits for
         self._sample_all(0)
 
     # -- time ---------------------------------------------------------------------

@@ -402,6 +402,26 @@ def test_the_compiled_kernel_is_the_interpreted_one_bit_for_bit(engine, monkeypa
     assert a.read.compass_deg == b.read.compass_deg and a.read.gyro_rad_s == b.read.gyro_rad_s
 
 
+def test_the_kernels_are_loaded_before_the_first_segment_and_once(engine):
+    """A board waiting for numba's first load (0.5 s) made the master's start-up probe
+    fail: the scalar engine loads its kernels when it is made, with the argument types
+    of the real calls, so a whole closed-loop run compiles nothing more."""
+    from master import kernels as master_kernels
+    from master.closedloop import run_virtual
+    from sim import kernel
+
+    if engine != "scalar":
+        pytest.skip("the kernels are the scalar engine's")
+    Simulator(load_scenario("default"), engine="scalar")
+    loaded = {n: len(getattr(kernel, n).signatures) for n in ("steps", "ray_hits",
+                                                                "stereo_points")}
+    assert loaded == {"steps": 1, "ray_hits": 1, "stereo_points": 1}
+    run_virtual(load_scenario("default").replace(**{"scenario.duration_s": 1.0}), seed=3)
+    assert {n: len(getattr(kernel, n).signatures) for n in loaded} == loaded
+    assert len(master_kernels.motion.signatures) == 1
+    assert len(master_kernels.joseph_identity.signatures) == 1
+
+
 def _raycast_numpy(world, ox, oy, angles, max_range):  # noqa: ANN001, ANN202
     """The vectorised raycast the kernel replaced, as the reference."""
     dx, dy = np.cos(angles), np.sin(angles)
