@@ -45,7 +45,7 @@ class FrameCodec:
         """The frame's bytes.  ``fast`` and ``compiled`` append the CHK computed here:
         construct's compiler does not compile the RawCopy and Checksum wrappers, which
         then cost more than the body itself.  Measured per frame (``hil bench codec``):
-        plain 29 us, compiled 11-12 us, fast 1-2 us."""
+        plain 29 us, compiled 11-12 us, fast about 1 us."""
         try:
             if form == "plain":
                 return self.plain.build({"body": {"value": fields}})

@@ -4,12 +4,13 @@ The frames are declared once, with construct (``protocols.board1``,
 ``protocols.board2``); construct stays the reference.  The ICD's bodies are
 all fixed layouts of a small vocabulary: a constant header byte, big-endian
 integers, and bit fields packed MSB first into whole bytes.  For such a body,
-:func:`plan` reads the declaration and returns a :class:`Plan`, whose
-``build``/``parse`` are a single precompiled ``struct.Struct`` call plus the
-bit arithmetic; anything outside the vocabulary gives None and the caller
-keeps construct.  Measured: 1-2 us a frame, against 8-12 us for construct's
-compiled form (the hot path of the virtual-time runs builds and parses six
-frames a control cycle).
+:func:`plan` reads the declaration and returns a :class:`Plan`: the source of a
+``build`` and a ``parse`` function written out for that layout (one precompiled
+``struct.Struct`` call plus the bit arithmetic, as construct's own compiler writes
+Python for a declaration), compiled once.  Anything outside the vocabulary gives
+None and the caller keeps construct.  Measured: about 1 us a frame, against 8-12 us
+for construct's compiled form (the hot path of the virtual-time runs builds and
+parses six frames a control cycle).
 
 The plan keeps construct's observable behaviour, property-tested frame by
 frame (tests/test_codecs.py): the same bytes, the same fields (``_`` names
@@ -35,26 +36,20 @@ class Unsupported(Exception):
 
 
 class Plan:
-    """``build(fields) -> bytes`` and ``parse(raw) -> fields`` for one fixed body."""
+    """``build(fields) -> bytes`` and ``parse(raw) -> fields`` for one fixed body.
 
-    def __init__(self, fmt: str, builders: list[Callable[[dict[str, Any]], Any]],
-                 parsers: list[Callable[[Any, dict[str, Any]], None]]) -> None:
+    ``build`` raises KeyError, TypeError, ValueError or struct.error where construct
+    refuses; ``parse`` raises struct.error for too few bytes, ValueError for a wrong
+    constant.  ``source`` is the code of both."""
+
+    def __init__(self, fmt: str, source: str, env: dict[str, Any]) -> None:
         self.struct = struct.Struct(fmt)
         self.size = self.struct.size
-        self._builders = builders
-        self._parsers = parsers
-
-    def build(self, fields: dict[str, Any]) -> bytes:
-        """Raises KeyError, TypeError, ValueError or struct.error where construct refuses."""
-        return self.struct.pack(*[b(fields) for b in self._builders])
-
-    def parse(self, raw: bytes | bytearray) -> dict[str, Any]:
-        """Raises struct.error for too few bytes, ValueError for a wrong constant."""
-        vals = self.struct.unpack_from(raw)
-        out: dict[str, Any] = {}
-        for p, v in zip(self._parsers, vals, strict=True):
-            p(v, out)
-        return out
+        self.source = source
+        namespace = {"_pack": self.struct.pack, "_unpack": self.struct.unpack_from, **env}
+        exec(compile(source, f"<plan {fmt}>", "exec"), namespace)  # noqa: S102
+        self.build: Callable[[dict[str, Any]], bytes] = namespace["build"]
+        self.parse: Callable[[bytes | bytearray], dict[str, Any]] = namespace["parse"]
 
 
 def plan(body: cs.Construct) -> Plan | None:
@@ -65,36 +60,71 @@ def plan(body: cs.Construct) -> Plan | None:
         return None
 
 
+_NONE = object()
+
+
 def _plan(body: cs.Construct) -> Plan:
     if type(body) is not cs.Struct:
         raise Unsupported(type(body).__name__)
     fmt = ">"
-    builders: list[Callable[[dict[str, Any]], Any]] = []
-    parsers: list[Callable[[Any, dict[str, Any]], None]] = []
-    for sub in body.subcons:
+    env: dict[str, Any] = {}
+    build: list[str] = []  # statements
+    args: list[str] = []  # the pack arguments
+    parse: list[str] = []  # statements after the unpack
+    out: list[str] = []  # the parsed dict's items
+    for i, sub in enumerate(body.subcons):
         name, con = _named(sub)
         default, con = _default(con)
+        v = f"v{i}"
         if type(con) is cs.Const and type(con.subcon) is cs.Bytes and default is _NONE:
-            f, b, p = _const(name, con.value)
+            env[f"_c{i}"] = con.value
+            fmt += f"{len(con.value)}s"
+            args.append(f"_c{i}")
+            parse.append(f"    if {v} != _c{i}:\n"
+                         f"        raise ValueError({name!r} ': expected %r, found %r' "
+                         f"% (_c{i}, {v}))")
+            if not name.startswith("_"):
+                out.append(f"{name!r}: {v}")
         elif type(con) is cs.FormatField:
-            f, b, p = _integer(name, con.fmtstr, default)
+            if len(con.fmtstr) != 2 or con.fmtstr[0] != ">" or con.fmtstr[1] not in "bBhHiIqQ":
+                raise Unsupported(f"format {con.fmtstr!r}")
+            fmt += con.fmtstr[1]
+            if default is _NONE:
+                args.append(f"fields[{name!r}]")
+            else:
+                env[f"_d{i}"] = default
+                build.append(f"    {v} = fields.get({name!r})\n"
+                             f"    if {v} is None:\n        {v} = _d{i}")
+                args.append(v)
+            if not name.startswith("_"):
+                out.append(f"{name!r}: {v}")
         elif (type(con) is cs.Transformed and con.decodefunc is bytes2bits
               and type(con.subcon) is cs.Struct and default is _NONE):
-            f, b, p = _bits(name, con.subcon, con.decodeamount)
+            if con.decodeamount not in _INT:
+                raise Unsupported(f"{con.decodeamount}-byte bit field")
+            fmt += _INT[con.decodeamount]
+            b, p = _bits(name, con.subcon, 8 * con.decodeamount, v, env)
+            build += b
+            args.append(v)
+            if not name.startswith("_"):
+                out.append(f"{name!r}: {p}")
         else:
             raise Unsupported(type(con).__name__)
-        fmt += f
-        builders.append(b)
-        parsers.append(p)
-    return Plan(fmt, builders, parsers)
-
-
-_NONE = object()
+    n = len(body.subcons)
+    names = ", ".join(f"v{i}" for i in range(n)) + ("," if n == 1 else "")
+    source = ("def build(fields):\n" + "".join(s + "\n" for s in build)
+              + f"    return _pack({', '.join(args)})\n\n"
+              + f"def parse(raw):\n    {names} = _unpack(raw)\n"
+              + "".join(s + "\n" for s in parse)
+              + f"    return {{{', '.join(out)}}}\n")
+    return Plan(fmt, source, env)
 
 
 def _named(sub: cs.Construct) -> tuple[str, cs.Construct]:
     if type(sub) is not cs.Renamed or not sub.name:
         raise Unsupported("every field of a plan has a name")
+    if not sub.name.isidentifier():
+        raise Unsupported(f"field name {sub.name!r}")
     return sub.name, sub.subcon
 
 
@@ -106,44 +136,14 @@ def _default(con: cs.Construct) -> tuple[Any, cs.Construct]:
     return _NONE, con
 
 
-def _const(name: str, value: bytes) -> tuple[str, Callable, Callable]:
-    def build(_fields: dict[str, Any]) -> bytes:
-        return value
-
-    def parse(v: bytes, out: dict[str, Any]) -> None:
-        if v != value:
-            raise ValueError(f"{name}: expected {value!r}, found {v!r}")
-        if not name.startswith("_"):
-            out[name] = value
-
-    return f"{len(value)}s", build, parse
-
-
-def _integer(name: str, fmtstr: str, default: Any) -> tuple[str, Callable, Callable]:
-    if len(fmtstr) != 2 or fmtstr[0] != ">" or fmtstr[1] not in "bBhHiIqQ":
-        raise Unsupported(f"format {fmtstr!r}")
-    if default is _NONE:
-        def build(fields: dict[str, Any]) -> Any:
-            return fields[name]
-    else:
-        def build(fields: dict[str, Any]) -> Any:
-            v = fields.get(name)
-            return default if v is None else v
-    keep = not name.startswith("_")
-
-    def parse(v: int, out: dict[str, Any]) -> None:
-        if keep:
-            out[name] = v
-
-    return fmtstr[1], build, parse
-
-
-def _bits(name: str, inner: cs.Struct, nbytes: int) -> tuple[str, Callable, Callable]:
-    if nbytes not in _INT:
-        raise Unsupported(f"{nbytes}-byte bit field")
-    fields: list[tuple[str, int, int, bool, Any]] = []  # name, width, shift, flag, default
-    shift = 8 * nbytes
-    for sub in inner.subcons:
+def _bits(name: str, inner: cs.Struct, nbits: int, v: str,
+          env: dict[str, Any]) -> tuple[list[str], str]:
+    """Statements building the integer ``v`` from the bit fields of ``fields[name]``, and
+    the expression of the parsed bit fields from ``v``."""
+    build = [f"    s_{v} = fields[{name!r}]", f"    {v} = 0"]
+    parsed = []
+    shift = nbits
+    for j, sub in enumerate(inner.subcons):
         key, con = _named(sub)
         default, con = _default(con)
         if con is cs.Flag:
@@ -153,28 +153,24 @@ def _bits(name: str, inner: cs.Struct, nbytes: int) -> tuple[str, Callable, Call
         else:
             raise Unsupported(f"bit field {type(con).__name__}")
         shift -= width
-        fields.append((key, width, shift, flag, default))
+        if shift < 0:
+            raise Unsupported("bit fields that overflow their bytes")
+        x = f"{v}_{j}"
+        if default is _NONE:
+            build.append(f"    {x} = s_{v}[{key!r}]")
+        else:
+            env[f"_d{v}_{j}"] = default
+            build.append(f"    {x} = s_{v}.get({key!r})\n"
+                         f"    if {x} is None:\n        {x} = _d{v}_{j}")
+        if flag:
+            build.append(f"    {v} |= (1 if {x} else 0) << {shift}")
+        else:
+            build.append(f"    if not isinstance({x}, int) or not 0 <= {x} < {1 << width}:\n"
+                         f"        raise ValueError('{name}.{key}: %r is not a {width}-bit "
+                         f"unsigned integer' % ({x},))\n"
+                         f"    {v} |= {x} << {shift}")
+        if not key.startswith("_"):
+            parsed.append(f"{key!r}: ({v} >> {shift}) & {(1 << width) - 1}")
     if shift != 0:
         raise Unsupported("bit fields that do not fill whole bytes")
-
-    def build(values: dict[str, Any]) -> int:
-        sub = values[name]
-        acc = 0
-        for key, width, sh, flag, default in fields:
-            v = sub[key] if default is _NONE else sub.get(key)
-            if v is None and default is not _NONE:
-                v = default
-            if flag:
-                v = 1 if v else 0
-            elif not isinstance(v, int) or not 0 <= v < 1 << width:
-                raise ValueError(f"{name}.{key}: {v!r} is not a {width}-bit unsigned integer")
-            acc |= v << sh
-        return acc
-
-    kept = [(key, (1 << width) - 1, sh) for key, width, sh, _, _ in fields
-            if not key.startswith("_")]
-
-    def parse(v: int, out: dict[str, Any]) -> None:
-        out[name] = {key: (v >> sh) & mask for key, mask, sh in kept}
-
-    return _INT[nbytes], build, parse
+    return build, "{" + ", ".join(parsed) + "}"
