@@ -161,10 +161,20 @@ class Deframer:
             self._flush_stray(out)
             self._drop_partial(out, self._last_t + self._gap)
         buf = self._buf
-        if buf and len(buf) + 1 < self._need:  # a byte inside a frame: most bytes
-            buf.append(b)
-            self._last_t = t
-            return
+        if buf:
+            n = len(buf) + 1
+            if n < self._need:  # a byte inside a frame: most bytes
+                buf.append(b)
+                self._last_t = t
+                return
+            if n == self._need:  # the last byte of a candidate: a good frame, usually
+                raw = bytes(buf) + bytes((b,))
+                frame = self._try_decode(raw) if self._check(raw) else None
+                if frame is not None:
+                    buf.clear()
+                    self._last_t = t
+                    out.append(FrameReceived(frame, raw, t))
+                    return
         self._push(b, t, out)
 
     def _push(self, b: int, t: float, out: list[Event]) -> None:

@@ -37,6 +37,7 @@ class WirePort:
         self._timer: asyncio.TimerHandle | None = None
         self._timer_t = 0.0
         self._virtual: bool | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None  # the loop of the first send
         self.coalesce = coalesce
         self.bytes_sent = 0
         # capture hooks: (data, wire-completion times), received and scheduled to send
@@ -87,8 +88,9 @@ class WirePort:
             if self._timer_t <= t:
                 return  # already due no later than the earliest byte
             self._timer.cancel()
-        loop = asyncio.get_running_loop()
-        if self._virtual is None:
+        loop = self._loop
+        if loop is None:
+            loop = self._loop = asyncio.get_running_loop()
             self._virtual = bool(getattr(loop, "virtual", False))
         wake = t if self._virtual else t - self.clock.spin_s
         self._timer_t = t
@@ -98,7 +100,8 @@ class WirePort:
         self._timer = None
         if not self._heap:
             return
-        loop = asyncio.get_running_loop()
+        loop = self._loop
+        assert loop is not None
         if not self._virtual:
             t = self._heap[0][0]
             while time.monotonic() < t:  # the last spin_s: never early, and on time
