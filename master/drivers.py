@@ -92,7 +92,6 @@ class _Driver:
         return self._reply(t_req, accept)
 
     async def _reply(self, t_req: float, accept) -> tuple[object | None, float]:
-        loop = asyncio.get_running_loop()
         end = t_req + self.deadline_s
         while True:
             # read_until: one loop timer for the deadline (wait_for wrapped every read in a
@@ -106,6 +105,7 @@ class _Driver:
                 if accept(fr.frame):
                     return self._ok(fr.frame, (t - t_req) * 1000.0)
                 self.stats.stale += 1
+        loop = asyncio.get_running_loop()
         for fr in self._count(self.deframer.reset()):
             if accept(fr.frame):
                 return self._ok(fr.frame, (loop.time() - t_req) * 1000.0)

@@ -67,10 +67,13 @@ class Transport:
         """Like ``read``, or None once the loop's clock has reached ``deadline`` with no
         chunk queued that was read before it (a later one stays queued, for the next
         read): a chunk that came in time counts even if its reader was busy elsewhere."""
+        chunks = self._chunks
+        if chunks and (deadline is None or chunks[0][1] < deadline):
+            return chunks.popleft()  # the usual case when the reply is already in
         loop = asyncio.get_running_loop()
         while True:
-            if self._chunks and (deadline is None or self._chunks[0][1] < deadline):
-                return self._chunks.popleft()
+            if chunks and (deadline is None or chunks[0][1] < deadline):
+                return chunks.popleft()
             if deadline is not None and loop.time() >= deadline:
                 return None
             if self._error is not None:
@@ -115,6 +118,7 @@ class MemoryTransport(Transport):
         self.name = name
         self.peer: MemoryTransport | None = None
         self.hook = hook
+        self._loop: asyncio.AbstractEventLoop | None = None
 
     def write(self, data: bytes) -> None:
         if self.closed:
@@ -123,7 +127,10 @@ class MemoryTransport(Transport):
             data = self.hook(data)
         peer = self.peer
         if data and peer is not None and not peer.closed:
-            peer._deliver(bytes(data), asyncio.get_running_loop().time())
+            loop = self._loop
+            if loop is None or not loop.is_running():  # the first write, or a new loop
+                loop = self._loop = asyncio.get_running_loop()
+            peer._deliver(bytes(data), loop.time())
 
     def close(self) -> None:
         if self.closed:
