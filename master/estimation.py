@@ -52,7 +52,7 @@ class Odometry:
 
     def step(self, dR: float, dL: float) -> None:
         # eq. 12 in plain floats: a 3-vector does not pay numpy's per-call overhead
-        x, y, th = float(self.x[0]), float(self.x[1]), float(self.x[2])
+        x, y, th = self.x.tolist()
         dD = (dR + dL) / 2
         dth = (dR - dL) / self.b
         phi = th + dth / 2

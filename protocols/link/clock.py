@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import heapq
+import itertools
 import os
 import selectors
 import time
@@ -29,81 +30,107 @@ DEFAULT_SPIN_S = float(os.environ.get("HIL_SPIN_US", "50")) / 1e6
 
 
 class _VirtualSelector(selectors.SelectSelector):
-    """Select that never waits while a timer is pending: it advances virtual time instead."""
+    """A select selector that knows whether anything but the loop's wake-up pipe is
+    registered (in-memory links register nothing)."""
 
     def __init__(self) -> None:
         super().__init__()
-        self.loop: VirtualTimeLoop | None = None
-        self._polled = False  # any fd registered besides the loop's own wake-up pipe
+        self.polled = False  # any fd registered besides the loop's own wake-up pipe
 
     def register(self, fileobj: Any, events: int, data: Any = None) -> selectors.SelectorKey:
         key = super().register(fileobj, events, data)
-        self._polled = len(self.get_map()) > 1
+        self.polled = len(self.get_map()) > 1
         return key
 
     def unregister(self, fileobj: Any) -> selectors.SelectorKey:
         key = super().unregister(fileobj)
-        self._polled = len(self.get_map()) > 1
+        self.polled = len(self.get_map()) > 1
         return key
 
-    def select(self, timeout: float | None = None) -> list[Any]:
-        # With only the loop's wake-up pipe registered (in-memory links), a zero-timeout
-        # poll finds nothing that matters: call_soon_threadsafe queues its callback itself,
-        # the pipe byte only wakes a blocking select, and the blocking select below drains
-        # it. Skipping the poll saves a system call per loop pass.
-        ready = super().select(0) if self._polled else []
-        if ready or timeout == 0:
-            return ready
-        loop = self.loop
-        assert loop is not None
-        scheduled = loop._scheduled  # noqa: SLF001 - the loop's own timer heap
-        if scheduled:
-            loop._vt = max(loop._vt, scheduled[0].when())  # noqa: SLF001
-            return []
-        # Nothing scheduled: only another thread or a real fd can wake us.
-        return super().select(timeout)
+
+_CLEANUP_MIN = 100  # asyncio's thresholds for dropping cancelled timers from the heap
+_CLEANUP_FRACTION = 0.5
 
 
 class VirtualTimeLoop(asyncio.SelectorEventLoop):
-    """An asyncio loop on virtual time (seconds, starting at ``start``)."""
+    """An asyncio loop on virtual time (seconds, starting at ``start``).
+
+    When nothing is ready, the clock jumps to the earliest timer, which then runs
+    with the clock at exactly its time: never early, never a few ULPs short (asyncio's
+    own loop runs a timer up to its clock resolution early).  The timers are kept in a
+    heap of (when, sequence, handle) tuples, compared in C, rather than asyncio's heap
+    of handles, each comparison a Python ``__lt__`` (a third of the loop's own cost in a
+    closed-loop run); ``call_at`` and ``_run_once`` are BaseEventLoop's with that heap.
+    """
 
     virtual = True
 
     def __init__(self, start: float = 0.0) -> None:
-        sel = _VirtualSelector()
-        super().__init__(sel)
-        sel.loop = self
+        self._vsel = _VirtualSelector()
+        super().__init__(self._vsel)
         self._vt = float(start)
         self._clock_resolution = 1e-12
+        self._timers: list[tuple[float, int, asyncio.TimerHandle]] = []
+        self._timer_seq = itertools.count()
 
     def time(self) -> float:
         return self._vt
 
     def call_at(self, when, callback, *args, context=None):  # type: ignore[override]
-        # asyncio runs a timer up to clock_resolution before its time; under virtual
-        # time that would leave the clock a few ULPs short of the deadline forever.
-        # A timer that fires moves the clock to its own time first (_VirtualTimer).
-        # BaseEventLoop.call_at with that handle class, without its debug checks.
         if when is None:
             raise TypeError("when cannot be None")
         self._check_closed()
         if self._debug:
             self._check_thread()
             self._check_callback(callback, "call_at")
-        timer = _VirtualTimer(when, callback, args, self, context)
-        heapq.heappush(self._scheduled, timer)
+        timer = asyncio.TimerHandle(when, callback, args, self, context)
+        heapq.heappush(self._timers, (when, next(self._timer_seq), timer))
         timer._scheduled = True  # noqa: SLF001 - what BaseEventLoop.call_at sets
         return timer
 
+    def _run_once(self) -> None:
+        timers = self._timers
+        n = len(timers)
+        if n > _CLEANUP_MIN and self._timer_cancelled_count / n > _CLEANUP_FRACTION:
+            keep = []
+            for item in timers:
+                if item[2]._cancelled:  # noqa: SLF001
+                    item[2]._scheduled = False  # noqa: SLF001
+                else:
+                    keep.append(item)
+            heapq.heapify(keep)
+            self._timers = timers = keep
+            self._timer_cancelled_count = 0
+        else:
+            while timers and timers[0][2]._cancelled:  # noqa: SLF001
+                self._timer_cancelled_count -= 1
+                heapq.heappop(timers)[2]._scheduled = False  # noqa: SLF001
+        if self._ready or self._stopping or timers:
+            # never a wait: a zero-timeout poll where a real fd is registered (with only
+            # the wake-up pipe, call_soon_threadsafe has queued its callback already)
+            events = self._selector.select(0) if self._vsel.polled else []
+            if not events and not self._ready and not self._stopping and timers:
+                if self._vt < timers[0][0]:
+                    self._vt = timers[0][0]  # nothing to do until then: jump
+        else:
+            events = self._selector.select(None)  # only a thread or a real fd can wake us
+        self._process_events(events)
+        events = None
+        now = self._vt
+        ready = self._ready
+        while timers and timers[0][0] <= now:
+            handle = heapq.heappop(timers)[2]
+            handle._scheduled = False  # noqa: SLF001
+            ready.append(handle)
+        for _ in range(len(ready)):
+            handle = ready.popleft()
+            if not handle._cancelled:  # noqa: SLF001
+                handle._run()  # noqa: SLF001
+        handle = None  # break cycles when an exception occurs
 
-class _VirtualTimer(asyncio.TimerHandle):
-    __slots__ = ()
-
-    def _run(self) -> None:
-        loop = self._loop
-        if loop._vt < self._when:  # type: ignore[union-attr]  # noqa: SLF001
-            loop._vt = self._when  # type: ignore[union-attr]  # noqa: SLF001
-        super()._run()
+    def close(self) -> None:
+        super().close()
+        self._timers.clear()
 
 
 def new_loop(virtual: bool = False, start: float = 0.0) -> asyncio.AbstractEventLoop:
