@@ -7,6 +7,7 @@ ptys on the real clock, the boards' wire timing applied (experiments' --real-tim
 
 from __future__ import annotations
 
+import gc
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -80,8 +81,16 @@ async def _closed_loop(scenario: Scenario, seed: int | None, faults: dict[str, P
 
 def run_virtual(scenario: Scenario, seed: int | None = None,
                 faults: dict[str, PortFaults] | None = None, **master_over: Any) -> LoopRun:
-    return run(lambda: _closed_loop(scenario, seed, faults or {}, "memory", master_over),
-               virtual=True, start=1000.0)
+    # a run allocates a few hundred short-lived objects a cycle: collecting the youngest
+    # generation every 700 allocations cost 2-3 % of a run; every 20,000 here, as before
+    # after the run (a pause of the wall clock costs nothing in virtual time)
+    threshold = gc.get_threshold()
+    gc.set_threshold(20_000, *threshold[1:])
+    try:
+        return run(lambda: _closed_loop(scenario, seed, faults or {}, "memory", master_over),
+                   virtual=True, start=1000.0)
+    finally:
+        gc.set_threshold(*threshold)
 
 
 def run_realtime(scenario: Scenario, seed: int | None = None,
