@@ -93,6 +93,9 @@ class SetBank:
         path)."""
         out = []
         for a, b, c, d, rise, fall, has_rise, has_fall in self._py:
+            if (has_rise and x <= a) or (has_fall and x >= d):
+                out.append(0.0)  # outside the support: what the formulas give, sooner
+                continue
             up = (x - a) / rise if has_rise else (1.0 if x >= b else 0.0)
             down = (d - x) / fall if has_fall else (1.0 if x <= c else 0.0)
             m = up if up < down else down

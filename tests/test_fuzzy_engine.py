@@ -173,3 +173,15 @@ def test_scalar_path_is_the_array_path(th, d):
     b = flc(np.array([th]), np.array([d]))
     assert float(a[0]) == pytest.approx(float(b[0][0]), abs=1e-9)
     assert float(a[1]) == pytest.approx(float(b[1][0]), abs=1e-9)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.one_of(st.floats(-200, 200, allow_nan=False),
+                 st.sampled_from([-90.0, -60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0, 90.0,
+                                  0.0, 1.0, 2.0, 3.0, 5.0])))
+def test_set_bank_scalar_is_the_array_form_exactly(x):
+    """Each membership from the plain-Python path (which skips the sets whose support
+    does not hold x) is the array path's, to the bit, breakpoints included."""
+    flc = ChoomuangFLC()
+    for bank in (flc.right.row_bank, flc.right.col_bank):
+        assert bank.scalar(x) == bank(np.array([x]))[:, 0].tolist()
