@@ -82,16 +82,18 @@ class _Driver:
         """Write ``request``; the first accepted frame and the exchange time (ms), or None."""
         return await self._start(request, accept)
 
-    def _start(self, request: bytes, accept) -> Coroutine[Any, Any, tuple[object | None, float]]:
-        """Write ``request`` now; the returned coroutine waits for the reply.  The master
-        writes to both ports and then awaits both replies, with no task for either: a
-        reply read while the other port was awaited is judged by its read time."""
+    def _start(self, request: bytes, accept, taken=None  # noqa: ANN001
+               ) -> Coroutine[Any, Any, tuple[object | None, float]]:
+        """Write ``request`` now; the returned coroutine waits for the reply (and hands an
+        accepted one to ``taken``).  The master writes to both ports and then awaits both
+        replies, with no task for either: a reply read while the other port was awaited
+        is judged by its read time."""
         self._flush_input()
         t_req = asyncio.get_running_loop().time()
         self.tr.write(request)
-        return self._reply(t_req, accept)
+        return self._reply(t_req, accept, taken)
 
-    async def _reply(self, t_req: float, accept) -> tuple[object | None, float]:
+    async def _reply(self, t_req: float, accept, taken) -> tuple[object | None, float]:  # noqa: ANN001
         end = t_req + self.deadline_s
         while True:
             # read_until: one loop timer for the deadline (wait_for wrapped every read in a
@@ -103,12 +105,12 @@ class _Driver:
             self.recent = (self.recent + data)[-64:]
             for fr in self._count(self.deframer.feed(data, t)):
                 if accept(fr.frame):
-                    return self._ok(fr.frame, (t - t_req) * 1000.0)
+                    return self._ok(fr.frame, (t - t_req) * 1000.0, taken)
                 self.stats.stale += 1
         loop = asyncio.get_running_loop()
         for fr in self._count(self.deframer.reset()):
             if accept(fr.frame):
-                return self._ok(fr.frame, (loop.time() - t_req) * 1000.0)
+                return self._ok(fr.frame, (loop.time() - t_req) * 1000.0, taken)
             self.stats.stale += 1
         self.stats.timeouts += 1
         self.stats.consecutive_timeouts += 1
@@ -117,11 +119,13 @@ class _Driver:
             self.stats.down_events += 1
         return None, float("nan")
 
-    def _ok(self, frame: object, ms: float) -> tuple[object, float]:
+    def _ok(self, frame: object, ms: float, taken) -> tuple[object, float]:  # noqa: ANN001
         self.stats.frames += 1
         self.stats.exchange_ms.append(ms)
         self.stats.consecutive_timeouts = 0
         self.stats.link_down = False
+        if taken is not None:
+            taken(frame)
         return frame, ms
 
 
@@ -138,14 +142,8 @@ class Board1Driver(_Driver):
     def start(self, cmd: board1.Command) -> Coroutine[Any, Any, tuple[board1.Reply | None,
                                                                       float]]:
         """Write ``cmd`` now; await the result for the reply (see ``_start``)."""
-        return self._answer(self._start(cmd.encode(), lambda r: r.seq == cmd.seq))
-
-    async def _answer(self, pending) -> tuple[board1.Reply | None, float]:  # noqa: ANN001
-        rep, ms = await pending
-        if rep is not None:
-            assert isinstance(rep, board1.Reply)
-            self._counts(rep)
-        return rep, ms  # type: ignore[return-value]
+        return self._start(cmd.encode(), lambda r: r.seq == cmd.seq,  # type: ignore[return-value]
+                           self._counts)
 
     def _counts(self, rep: board1.Reply) -> None:
         if self._last is not None:
@@ -162,6 +160,8 @@ class Board1Driver(_Driver):
 class Board2Driver(_Driver):
     def __init__(self, transport: Transport, deadline_s: float = REPLY_DEADLINE_S) -> None:
         super().__init__("COM2", transport, board2.reply_deframer(), deadline_s)
+        self._accept: dict[int, Any] = {}  # accept(reply) per request byte
+        self._request = {r: bytes([r]) for r in self.KINDS}
         self._last: tuple[int, int] | None = None
         self.x_counts = 0
         self.y_counts = 0
@@ -171,24 +171,27 @@ class Board2Driver(_Driver):
 
     def start(self, req: int) -> Coroutine[Any, Any, tuple[board2.Reply | None, float]]:
         """Send request byte ``req`` now; await the result for the reply (see ``_start``)."""
-        kind = {board2.REQ_ALL: "all", board2.REQ_HEADING: "heading",
-                board2.REQ_POSITION: "position", board2.REQ_ZERO: "zeroed",
-                board2.REQ_VERSION: "version"}[req]
+        accept = self._accept.get(req)
+        if accept is None:
+            kind = self.KINDS[req]
 
-        def accept(r: board2.Reply) -> bool:
-            if r.kind == "nak":
-                self.stats.naks += 1
-            return r.kind == kind
+            def accept(r: board2.Reply) -> bool:
+                if r.kind == "nak":
+                    self.stats.naks += 1
+                return r.kind == kind
 
-        return self._answer(self._start(bytes([req]), accept))
+            self._accept[req] = accept
+        return self._start(self._request[req], accept, self._taken)  # type: ignore[return-value]
 
-    async def _answer(self, pending) -> tuple[board2.Reply | None, float]:  # noqa: ANN001
-        rep, ms = await pending
-        if rep is not None and rep.kind in ("all", "position"):  # type: ignore[union-attr]
-            self._positions(rep)  # type: ignore[arg-type]
-        if rep is not None and rep.kind == "zeroed":  # type: ignore[union-attr]
+    KINDS = {board2.REQ_ALL: "all", board2.REQ_HEADING: "heading",
+             board2.REQ_POSITION: "position", board2.REQ_ZERO: "zeroed",
+             board2.REQ_VERSION: "version"}
+
+    def _taken(self, rep: board2.Reply) -> None:
+        if rep.kind in ("all", "position"):
+            self._positions(rep)
+        elif rep.kind == "zeroed":
             self._last, self.x_counts, self.y_counts = (0, 0), 0, 0
-        return rep, ms  # type: ignore[return-value]
 
     def _positions(self, rep: board2.Reply) -> None:
         assert rep.x is not None and rep.y is not None
