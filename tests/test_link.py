@@ -242,3 +242,31 @@ async def test_pacing_is_ours_on_ptys_and_urls_not_on_uarts():
         emu.close()
     if os.path.exists("/dev/ttyS0"):
         assert _is_real_uart("/dev/ttyS0")
+
+
+def test_the_virtual_loops_timer_handle_is_a_timer_handle():
+    """The virtual loop's lighter TimerHandle sets what asyncio's own __init__ sets; it
+    cancels, compares and prints like one (and debug mode gets asyncio's own)."""
+    import contextvars
+
+    from protocols.link import clock
+
+    if clock._Timer is None:
+        pytest.skip("this Python's TimerHandle slots are not the ones the fast one knows")
+    loop = clock.VirtualTimeLoop(0.0)
+    try:
+        ctx = contextvars.copy_context()
+        a = clock._Timer(1.5, print, ("x",), loop, ctx)
+        b = asyncio.TimerHandle(1.5, print, ("x",), loop, ctx)
+        for slot in ("_callback", "_args", "_cancelled", "_loop", "_source_traceback", "_repr",
+                     "_context", "_when", "_scheduled"):
+            assert getattr(a, slot) == getattr(b, slot), slot
+        assert a.when() == 1.5 and repr(a).startswith("<TimerHandle")
+        h = loop.call_at(2.0, print)
+        assert type(h) is clock._Timer
+        h.cancel()
+        assert h.cancelled()
+        loop.set_debug(True)
+        assert type(loop.call_at(3.0, print)) is asyncio.TimerHandle
+    finally:
+        loop.close()

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import contextvars
 import heapq
 import itertools
 import os
@@ -47,6 +48,37 @@ class _VirtualSelector(selectors.SelectSelector):
         self.polled = len(self.get_map()) > 1
         return key
 
+
+def _fast_timer_class() -> type[asyncio.TimerHandle] | None:
+    """A TimerHandle whose __init__ sets its slots directly, without the two chained
+    __init__ calls and the debug lookup (about half the cost of a timer, seven a control
+    cycle); only when the slots are the ones this was written for (CPython 3.11-3.13), and
+    never in debug mode (which records where the handle was made)."""
+    if (getattr(asyncio.Handle, "__slots__", None) != ("_callback", "_args", "_cancelled",
+                                                        "_loop", "_source_traceback",
+                                                        "_repr", "__weakref__", "_context")
+            or list(getattr(asyncio.TimerHandle, "__slots__", ())) != ["_scheduled", "_when"]):
+        return None
+
+    class _FastTimer(asyncio.TimerHandle):
+        __slots__ = ()
+
+        def __init__(self, when, callback, args, loop, context=None):  # noqa: ANN001
+            self._context = contextvars.copy_context() if context is None else context
+            self._loop = loop
+            self._callback = callback
+            self._args = args
+            self._cancelled = False
+            self._repr = None
+            self._source_traceback = None
+            self._when = when
+            self._scheduled = False
+
+    _FastTimer.__name__ = _FastTimer.__qualname__ = "TimerHandle"  # as asyncio prints it
+    return _FastTimer
+
+
+_Timer = _fast_timer_class()
 
 _CLEANUP_MIN = 100  # asyncio's thresholds for dropping cancelled timers from the heap
 _CLEANUP_FRACTION = 0.5
@@ -83,7 +115,9 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         if self._debug:
             self._check_thread()
             self._check_callback(callback, "call_at")
-        timer = asyncio.TimerHandle(when, callback, args, self, context)
+        timer = (_Timer(when, callback, args, self, context) if _Timer is not None
+                 and not self._debug else asyncio.TimerHandle(when, callback, args, self,
+                                                              context))
         heapq.heappush(self._timers, (when, next(self._timer_seq), timer))
         timer._scheduled = True  # noqa: SLF001 - what BaseEventLoop.call_at sets
         return timer
