@@ -93,10 +93,14 @@ class PaperEKF(ExtendedKalmanFilter):
     def correct(self, x_m: float | None, y_m: float | None, theta_rad: float | None) -> None:
         """Update with whichever measurements are valid (None: skipped, not fed in)."""
         vals = (x_m, y_m, theta_rad)
-        rows = tuple(i for i, v in enumerate(vals) if v is not None)
-        if not rows:
-            return
-        z = np.array([vals[i] for i in rows], dtype=float)
+        if x_m is not None and y_m is not None and theta_rad is not None:
+            rows: tuple[int, ...] = (0, 1, 2)  # the usual case
+            z = np.array(vals, dtype=float)
+        else:
+            rows = tuple(i for i, v in enumerate(vals) if v is not None)
+            if not rows:
+                return
+            z = np.array([vals[i] for i in rows], dtype=float)
         cached = self._by_rows.get(rows)
         if cached is None:
             cached = self._by_rows[rows] = self._measurement_model(rows)

@@ -30,10 +30,13 @@ class UartRx:
         """``n`` bytes read at time ``r``: their completion times a_j."""
         if not self.paced:
             return [r] * n
-        out = []
-        a = self._last
-        for _ in range(n):
-            a = max(r, a) + self.t_byte
+        if n <= 0:
+            return []
+        t = self.t_byte
+        a = (r if r > self._last else self._last) + t  # after the first byte, a_j > r
+        out = [a]
+        for _ in range(n - 1):
+            a += t
             out.append(a)
         self._last = a
         return out
