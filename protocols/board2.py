@@ -63,6 +63,7 @@ CODECS = {
     0xCF: FrameCodec("board2_nak", _body(0xCF, "byte" / cs.Int8ub), 3),
 }
 REPLY_LENGTHS = {h: c.length for h, c in CODECS.items()}
+_KIND = {h: c.name.removeprefix("board2_") for h, c in CODECS.items()}  # header -> kind
 REPLY_HEADER_FOR = {REQ_ALL: 0xC1, REQ_HEADING: 0xC2, REQ_POSITION: 0xC3, REQ_ZERO: 0xC4,
                     REQ_VERSION: 0xC5}
 
@@ -104,9 +105,9 @@ class Reply:
         """``verify=False``: the caller has checked CHK already (the deframer does)."""
         codec = CODECS[raw[0]]
         f = codec.parse_fields(raw, verify=verify)
-        stat = f.pop("stat", {})
-        kind = codec.name.removeprefix("board2_")
-        return cls(kind=kind, **f, **stat)
+        stat = f.pop("stat", None)
+        kind = _KIND[raw[0]]
+        return cls(kind, **f, **stat) if stat is not None else cls(kind, **f)
 
     def fields(self) -> dict[str, int]:
         d = {k: v for k, v in asdict(self).items() if v is not None and k != "kind"}
