@@ -138,6 +138,8 @@ class Simulator:
         self._anchor_slip = (0.0, 0.0)
         self._anchor_lost = False
         self._kernel_const: tuple | None = None  # the scalar engine's fixed arguments
+        self._taus = {"drive": r["motor_tau_s"], "coast": r["coast_tau_s"],
+                      "brake": r["brake_tau_s"]}
         self._kernel_anchor: tuple | None = None  # and those fixed since the anchor
         self.read = _Readings()
         self.collisions: list[CollisionEvent] = []
@@ -251,8 +253,7 @@ class Simulator:
             self._anchor_slip, self._anchor_lost = (0.0, 0.0), False
 
     def _tau(self, inp: WheelInput) -> float:
-        return {"drive": self.cfg["motor_tau_s"], "coast": self.cfg["coast_tau_s"],
-                "brake": self.cfg["brake_tau_s"]}[inp.mode]
+        return self._taus[inp.mode]
 
     def _segment(self, end: int) -> None:
         k0, dt = self.k, self.dt
@@ -361,7 +362,7 @@ class Simulator:
         ny = self._pos_ny.get(k0, end) if nz > 0 else none
         pax, pay = self.pos_acc.tolist()
         phl, phr = self.phi.tolist()
-        xs, ys, ths = np.empty(n), np.empty(n), np.empty(n)
+        xs, ys, ths = np.empty((3, n))
         (x, y, th, phl, phr, pax, pay, path, w_l, w_r, lost) = kernel.steps(
             n, k0, k0 - self._anchor_k, dt, *anchor, ns_l, ns_r, *const[4:13], nsl, nz, nx, ny,
             pax, pay, bool(self._anchor_lost or self.forced["pos_lost"]), *const[13:],
@@ -370,13 +371,14 @@ class Simulator:
         for i in range((-(k0 + 1)) % log_every, n, log_every):
             self.truth.append(((k0 + 1 + i) * dt, float(xs[i]), float(ys[i]), float(ths[i])))
         self.path_length_m += path
+        # the state arrays are the simulator's own (readers copy them): written in place
         if pos_on:
-            self.pos_acc = np.array([pax, pay])
+            self.pos_acc[0], self.pos_acc[1] = pax, pay
         self._pos_lost_now = bool(lost)
         self._contacts(k0, path, xs, ys)
         self.x, self.y, self.th = x, y, th
-        self.w = np.array([w_l, w_r])
-        self.phi = np.array([phl, phr])
+        self.w[0], self.w[1] = w_l, w_r
+        self.phi[0], self.phi[1] = phl, phr
         self._sample_in(k0 + 1, end, xs, ys, ths)
         self.k = end
 
