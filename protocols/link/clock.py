@@ -139,19 +139,22 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
             while timers and timers[0][2]._cancelled:  # noqa: SLF001
                 self._timer_cancelled_count -= 1
                 heapq.heappop(timers)[2]._scheduled = False  # noqa: SLF001
-        if self._ready or self._stopping or timers:
+        ready = self._ready
+        if ready or self._stopping or timers:
             # never a wait: a zero-timeout poll where a real fd is registered (with only
             # the wake-up pipe, call_soon_threadsafe has queued its callback already)
-            events = self._selector.select(0) if self._vsel.polled else []
-            if not events and not self._ready and not self._stopping and timers:
-                if self._vt < timers[0][0]:
-                    self._vt = timers[0][0]  # nothing to do until then: jump
+            if self._vsel.polled:
+                events = self._selector.select(0)
+                if events:
+                    self._process_events(events)
+                    events = None
+            if not ready and not self._stopping and timers and self._vt < timers[0][0]:
+                self._vt = timers[0][0]  # nothing to do until then: jump
         else:
             events = self._selector.select(None)  # only a thread or a real fd can wake us
-        self._process_events(events)
-        events = None
+            self._process_events(events)
+            events = None
         now = self._vt
-        ready = self._ready
         while timers and timers[0][0] <= now:
             handle = heapq.heappop(timers)[2]
             handle._scheduled = False  # noqa: SLF001
