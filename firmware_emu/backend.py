@@ -34,8 +34,12 @@ class SimBackend:
     def __init__(self, sim: Simulator, t0: float) -> None:
         self.sim = sim
         self.t0 = t0
+        self._t: float | None = None  # the time last advanced to
 
     def _at(self, t: float) -> None:
+        if t == self._t:  # a second question at the same instant: the world is there
+            return
+        self._t = t
         self.sim.advance_to(max(0.0, t - self.t0))
 
     def set_bridges(self, t: float, dir1: int, dir2: int, brake: int, pwm1: int,
