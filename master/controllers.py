@@ -112,8 +112,8 @@ class ChoomuangController(Controller):
         self.flc = ChoomuangFLC()
 
     def step(self, o: Observation) -> tuple[float, float]:
-        vr, vl_motor = self.flc(o.theta_error_deg, o.dgoal)
-        return float(vr), -float(vl_motor)
+        vr, vl_motor = self.flc.scalar(float(o.theta_error_deg), float(o.dgoal))
+        return vr, -vl_motor
 
 
 # -- IT2 paper -----------------------------------------------------------------------

@@ -102,7 +102,10 @@ class _Driver:
             if chunk is None:
                 break
             data, t = chunk
-            self.recent = (self.recent + data)[-64:]
+            recent = self.recent
+            recent += data
+            if len(recent) > 64:
+                del recent[:-64]
             for fr in self._count(self.deframer.feed(data, t)):
                 if accept(fr.frame):
                     return self._ok(fr.frame, (t - t_req) * 1000.0, taken)

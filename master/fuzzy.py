@@ -224,15 +224,19 @@ class ChoomuangFLC:
         self.left = RuleTable("table 4 (left motor)", DIST_MF, THETA_MF, SPEED_CENTRES,
                               TABLE4_LEFT, THETA_SETS)
 
+    def scalar(self, theta_error_deg: float, d_error_m: float) -> tuple[float, float]:
+        """One input pair in plain Python (the control cycle's call): (right, left)."""
+        th_s = min(max(theta_error_deg, -90.0), 90.0)
+        d_s = min(max(d_error_m, 0.0), 5.0)
+        mu_d, mu_th = self.right.row_bank.scalar(d_s), self.right.col_bank.scalar(th_s)
+        return self.right.defuzz_scalar(mu_d, mu_th), self.left.defuzz_scalar(mu_d, mu_th)
+
     def __call__(self, theta_error_deg: np.ndarray | float, d_error_m: np.ndarray | float
                  ) -> tuple[np.ndarray, np.ndarray]:
         if (isinstance(theta_error_deg, float | int) and isinstance(d_error_m, float | int)
                 or np.ndim(theta_error_deg) == 0 and np.ndim(d_error_m) == 0):
-            th_s = min(max(float(theta_error_deg), -90.0), 90.0)
-            d_s = min(max(float(d_error_m), 0.0), 5.0)
-            mu_d, mu_th = self.right.row_bank.scalar(d_s), self.right.col_bank.scalar(th_s)
-            return (np.float64(self.right.defuzz_scalar(mu_d, mu_th)),
-                    np.float64(self.left.defuzz_scalar(mu_d, mu_th)))
+            right, left = self.scalar(float(theta_error_deg), float(d_error_m))
+            return np.float64(right), np.float64(left)
         th = np.clip(theta_error_deg, -90.0, 90.0)
         d = np.clip(d_error_m, 0.0, 5.0)
         mu_d, mu_th = self.right.row_bank(d), self.right.col_bank(th)  # shared by both tables

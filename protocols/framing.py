@@ -136,7 +136,8 @@ class Deframer:
             need = lengths.get(data[i])
             if need is None or i + need > n:
                 break
-            raw = bytes(data[i:i + need])
+            raw = data if (i == 0 and need == n and type(data) is bytes) else bytes(
+                data[i:i + need])
             if not check(raw):
                 break
             frame = self._try_decode(raw)
