@@ -89,13 +89,8 @@ def _plan(body: cs.Construct) -> Plan:
             if len(con.fmtstr) != 2 or con.fmtstr[0] != ">" or con.fmtstr[1] not in "bBhHiIqQ":
                 raise Unsupported(f"format {con.fmtstr!r}")
             fmt += con.fmtstr[1]
-            if default is _NONE:
-                args.append(f"fields[{name!r}]")
-            else:
-                env[f"_d{i}"] = default
-                build.append(f"    {v} = fields.get({name!r})\n"
-                             f"    if {v} is None:\n        {v} = _d{i}")
-                args.append(v)
+            build.append(_fetch(v, "fields", name, default, env, f"_d{i}"))
+            args.append(v)
             if not name.startswith("_"):
                 out.append(f"{name!r}: {v}")
         elif (type(con) is cs.Transformed and con.decodefunc is bytes2bits
@@ -136,6 +131,16 @@ def _default(con: cs.Construct) -> tuple[Any, cs.Construct]:
     return _NONE, con
 
 
+def _fetch(var: str, source: str, key: str, default: Any, env: dict[str, Any],
+           slot: str) -> str:
+    """The statement setting ``var`` to ``source[key]``; with a default (construct's
+    Default), to ``default`` when the key is absent or None (kept in ``env`` as ``slot``)."""
+    if default is _NONE:
+        return f"    {var} = {source}[{key!r}]"
+    env[slot] = default
+    return f"    {var} = {source}.get({key!r})\n    if {var} is None:\n        {var} = {slot}"
+
+
 def _bits(name: str, inner: cs.Struct, nbits: int, v: str,
           env: dict[str, Any]) -> tuple[list[str], str]:
     """Statements building the integer ``v`` from the bit fields of ``fields[name]``, and
@@ -156,12 +161,7 @@ def _bits(name: str, inner: cs.Struct, nbits: int, v: str,
         if shift < 0:
             raise Unsupported("bit fields that overflow their bytes")
         x = f"{v}_{j}"
-        if default is _NONE:
-            build.append(f"    {x} = s_{v}[{key!r}]")
-        else:
-            env[f"_d{v}_{j}"] = default
-            build.append(f"    {x} = s_{v}.get({key!r})\n"
-                         f"    if {x} is None:\n        {x} = _d{v}_{j}")
+        build.append(_fetch(x, f"s_{v}", key, default, env, f"_d{v}_{j}"))
         if flag:
             build.append(f"    {v} |= (1 if {x} else 0) << {shift}")
         else:
