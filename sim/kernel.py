@@ -22,21 +22,16 @@ from typing import Any
 
 import numpy as np
 
-
-def _plain(*_args: Any, **_kwargs: Any) -> Callable[[Callable], Callable]:
-    return lambda fn: fn
-
-
 try:
     if os.environ.get("HIL_NO_JIT"):
         raise ImportError("HIL_NO_JIT is set")
-    from numba import njit as _njit
+    from numba import njit
     COMPILED = True
 except ImportError:  # pragma: no cover - numba is a dependency; this is the escape hatch
-    _njit = _plain
     COMPILED = False
 
-njit = _njit
+    def njit(*_args: Any, **_kwargs: Any) -> Callable[[Callable], Callable]:
+        return lambda fn: fn
 
 
 @njit(cache=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -390,6 +391,8 @@ def test_the_compiled_kernel_is_the_interpreted_one_bit_for_bit(engine, monkeypa
 
     if engine != "scalar":
         pytest.skip("the kernel is the scalar engine's")
+    if os.environ.get("HIL_NO_JIT"):
+        pytest.skip("HIL_NO_JIT is set: nothing is compiled")
     assert kernel.COMPILED, "numba is a dependency: the kernel should be compiled"
     a = _everything("scalar", 0.007)
     for name in ("steps", "ray_hits", "stick"):
@@ -412,6 +415,8 @@ def test_the_kernels_are_loaded_before_the_first_segment_and_once(engine):
 
     if engine != "scalar":
         pytest.skip("the kernels are the scalar engine's")
+    if os.environ.get("HIL_NO_JIT"):
+        pytest.skip("HIL_NO_JIT is set: nothing is compiled")
     Simulator(load_scenario("default"), engine="scalar")
     loaded = {n: len(getattr(kernel, n).signatures) for n in ("steps", "ray_hits",
                                                                 "stereo_points")}

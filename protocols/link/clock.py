@@ -7,10 +7,11 @@
   than a few tens of microseconds late.  Measured on the 2-core dev machine,
   pacing 400 bytes at 9600 baud: lateness p50/p99 0/133 us with a 0.2 ms spin
   (0/27 us under SCHED_FIFO), against 191/391 us without the spin.
-* Virtual time: the same loop class whose selector, when no I/O is ready,
-  jumps the loop's clock straight to the next timer.  Time only moves
-  forward; runs are deterministic and as fast as the CPU allows.  Only
-  in-memory transports make sense under it.
+* Virtual time: ``VirtualTimeLoop``, which, when nothing is ready, jumps its
+  clock straight to the next timer (its own heap of timers; no select() at all
+  unless a real fd is registered).  Time only moves forward; runs are
+  deterministic and as fast as the CPU allows.  Only in-memory transports make
+  sense under it.
 """
 
 from __future__ import annotations
