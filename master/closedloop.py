@@ -51,12 +51,13 @@ def _needs_ir(master_over: dict[str, Any]) -> bool:
 
 
 async def _closed_loop(scenario: Scenario, seed: int | None, faults: dict[str, PortFaults],
-                       transport: str, master_over: dict[str, Any]) -> LoopRun:
+                       transport: str, master_over: dict[str, Any], fault_seed: int = 0
+                       ) -> LoopRun:
     ir = _needs_ir(master_over)
     # in memory, nobody watches a reply's bytes in between: write each one whole at its
     # last byte's wire time (the fault injector works on whole replies before that)
     rig = Rig(RigConfig(scenario, seed=seed, transport=transport, faults=faults, ir=ir,
-                        coalesce=transport == "memory"))
+                        coalesce=transport == "memory", fault_seed=fault_seed))
     await rig.start()
     opened: list[SerialTransport] = []
     try:
@@ -80,19 +81,22 @@ async def _closed_loop(scenario: Scenario, seed: int | None, faults: dict[str, P
 
 
 def run_virtual(scenario: Scenario, seed: int | None = None,
-                faults: dict[str, PortFaults] | None = None, **master_over: Any) -> LoopRun:
+                faults: dict[str, PortFaults] | None = None, fault_seed: int = 0,
+                **master_over: Any) -> LoopRun:
     # a run allocates a few hundred short-lived objects a cycle: collecting the youngest
     # generation every 700 allocations cost 2-3 % of a run; every 20,000 here, as before
     # after the run (a pause of the wall clock costs nothing in virtual time)
     threshold = gc.get_threshold()
     gc.set_threshold(20_000, *threshold[1:])
     try:
-        return run(lambda: _closed_loop(scenario, seed, faults or {}, "memory", master_over),
-                   virtual=True, start=1000.0)
+        return run(lambda: _closed_loop(scenario, seed, faults or {}, "memory", master_over,
+                                        fault_seed), virtual=True, start=1000.0)
     finally:
         gc.set_threshold(*threshold)
 
 
 def run_realtime(scenario: Scenario, seed: int | None = None,
-                 faults: dict[str, PortFaults] | None = None, **master_over: Any) -> LoopRun:
-    return run(lambda: _closed_loop(scenario, seed, faults or {}, "pty", master_over))
+                 faults: dict[str, PortFaults] | None = None, fault_seed: int = 0,
+                 **master_over: Any) -> LoopRun:
+    return run(lambda: _closed_loop(scenario, seed, faults or {}, "pty", master_over,
+                                    fault_seed))

@@ -5,6 +5,15 @@ Prediction x- = f(x, u), P- = A P A^T + B Gamma B^T + Q; correction with
 z = (x, y, theta) from the position sensor and the compass, H = I (or the
 rows of whichever measurements are valid), the heading innovation wrapped to
 (-pi, pi].
+
+Before the correction each measurement is gated on its innovation (``gate``):
+the position (2 degrees of freedom) and the heading (1) separately, by the
+normalised innovation squared nu^T S^-1 nu, S = H P- H^T + R, against the
+chi-square quantile at 0.999 (13.82 and 10.83).  A good sensor fails it once
+in a thousand cycles; a corrupt value that the plausibility gates let through
+fails it.  A measurement gated ``GATE_REOPEN`` cycles in a row (0.5 s) is
+taken all the same: then it is the estimate that went wrong, and a filter that
+refused its sensors for ever would never come back.
 """
 
 # ruff: noqa: N803, N806  (textbook names: x, P, F, Q, R, H)
@@ -16,6 +25,11 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from .kernels import joseph_identity, motion, warm_up
+
+#: chi-square quantiles at 0.999: 2 degrees of freedom (position), 1 (heading)
+GATE_CHI2_POS = 13.816
+GATE_CHI2_HDG = 10.828
+GATE_REOPEN = 25  # consecutive gated cycles (0.5 s at 20 ms) before a measurement is taken
 
 
 def wrap(a: float) -> float:
@@ -76,7 +90,39 @@ class PaperEKF(ExtendedKalmanFilter):
         self.R_full = np.diag([sigma_xy_m ** 2, sigma_xy_m ** 2, sigma_theta_rad ** 2])
         self._x_pred = self.x.copy()  # f(x, u), for predict_x
         self._by_rows: dict[tuple[int, ...], tuple] = {}  # H, R, Hx, residual per row set
+        self.gated = {"position": 0, "heading": 0, "reopened": 0}
+        self._gated_run = {"position": 0, "heading": 0}
         warm_up()
+
+    def gate(self, x_m: float | None, y_m: float | None, theta_rad: float | None
+             ) -> tuple[float | None, float | None, float | None]:
+        """The measurements that pass the innovation gate (the others None), counted in
+        ``gated``; call after the prediction, before ``correct``."""
+        P, R, x = self.P, self.R_full, self.x
+        if x_m is not None and y_m is not None:
+            a, b = x_m - x[0], y_m - x[1]
+            s00, s01, s11 = P[0, 0] + R[0, 0], P[0, 1] + R[0, 1], P[1, 1] + R[1, 1]
+            det = s00 * s11 - s01 * s01
+            d2 = (a * a * s11 - 2 * a * b * s01 + b * b * s00) / det
+            if self._refused("position", d2 > GATE_CHI2_POS):
+                x_m = y_m = None
+        if theta_rad is not None:
+            nu = wrap(theta_rad - x[2])
+            if self._refused("heading", nu * nu / (P[2, 2] + R[2, 2]) > GATE_CHI2_HDG):
+                theta_rad = None
+        return x_m, y_m, theta_rad
+
+    def _refused(self, what: str, outside: bool) -> bool:
+        if not outside:
+            self._gated_run[what] = 0
+            return False
+        self._gated_run[what] += 1
+        if self._gated_run[what] >= GATE_REOPEN:
+            self._gated_run[what] = 0
+            self.gated["reopened"] += 1
+            return False
+        self.gated[what] += 1
+        return True
 
     def predict_x(self, u: np.ndarray | int = 0) -> None:  # type: ignore[override]
         self.x = self._x_pred

@@ -9,6 +9,12 @@ Every period, on an absolute schedule::
     EKF correct with the valid measurements (HDG_INVALID, POS_LOST, timeouts skipped)
     avoidance (eqs. 24-26) and the controller -> the next command
 
+Nothing reaches the estimator unjudged: a reply that answers too soon is stale, one whose
+values the robot cannot have produced is implausible (``drivers``, ``plausibility``), and
+the EKF gates each measurement on its innovation (``estimation``).  Start-up retries every
+exchange and takes its first heading, position and encoder base only from two replies in
+a row that agree (``startup``).
+
 A port with 5 consecutive timeouts is down: reported, tried every cycle, and
 while either port is down the commands are stop frames.  A port down for
 ``give_up_s`` or gone (the device closed) ends the run with an error.  On
@@ -36,11 +42,15 @@ from protocols.link.transport import Transport
 from .avoidance import Avoidance, Obstacle, nearest, wrap
 from .controllers import Observation, RobotParams, make_controller
 from .drivers import Board1Driver, Board2Driver, probe
+from .plausibility import Limits
 
 if TYPE_CHECKING:
     from .estimation import Odometry, PaperEKF
 
 PERIOD_S = 0.020
+#: each start-up step (probe, 'Z', the first 'A', the encoder base) tries this many times;
+#: a try waits at most one reply deadline (20 ms), so a step gives up within 0.4 s
+STARTUP_TRIES = 20
 
 
 class MasterError(HilError):
@@ -61,6 +71,7 @@ class MasterConfig:
     top_speed_m_s: float = 0.45  # wheel speed at full duty (the controllers' 100 %)
     min_duty: float = 0.06
     give_up_s: float = 3.0
+    baud: int = 9600  # T_byte for the earliest a reply can complete (stale replies)
     sequential: bool = False  # service the ports one after the other (bench only)
     telemetry: IO[str] | list | None = None  # CSV text, or a list to append rows of values to
     log: Callable[[str], None] = field(default=lambda _m: None)
@@ -81,6 +92,10 @@ class MasterResult:
     compute_ms: list[float]
     cycle_ms: list[float]
     stop_sent: bool = False
+    #: the largest odometry move one accepted COM1 reply made, per 20 ms period it covers
+    #: (a reply after lost ones carries their distance too)
+    max_odometry_step_m: float = 0.0
+    ekf_gated: dict[str, int] = field(default_factory=dict)
 
 
 TELEMETRY_COLUMNS = [
@@ -123,8 +138,10 @@ class Master:
                  ir=None) -> None:  # noqa: ANN001 - anything with latest() -> nine ranges
         self.cfg = cfg
         self.ir = ir
-        self.b1 = Board1Driver(com1)
-        self.b2 = Board2Driver(com2)
+        self.count_m = math.pi * cfg.wheel_diameter_m / cfg.counts_per_rev
+        limits = Limits(cfg.top_speed_m_s, cfg.track_m, self.count_m)
+        self.b1 = Board1Driver(com1, baud=cfg.baud, limits=limits)
+        self.b2 = Board2Driver(com2, baud=cfg.baud, limits=limits)
         self.vision = vision
         self._seen: object = None  # the last vision frame looked at, and its nearest point
         self._nearest: Obstacle | None = None
@@ -133,7 +150,6 @@ class Master:
         if self.ctrl.needs_ir and ir is None:
             raise MasterError(f"controller {cfg.controller} needs the IR rangers; none connected")
         self.avoid = Avoidance(cfg.avoidance)
-        self.count_m = math.pi * cfg.wheel_diameter_m / cfg.counts_per_rev
         self.odo: Odometry | None = None
         self.ekf: PaperEKF | None = None
         # telemetry: CSV text on a stream, or (a list) rows of values for an in-process
@@ -145,37 +161,99 @@ class Master:
         self.stop_requested = asyncio.Event()
         self.stop_sent = False
         self._seq = 0
+        self._pos_offset = (0.0, 0.0)  # position sensor to world, re-anchored after POS_LOST
+        self._pos_lost_seen = False
 
     def log(self, msg: str) -> None:
         self.cfg.log(msg)
 
-    def _next_seq(self) -> int:
-        self._seq = (self._seq + 1) & 0x0F
-        return self._seq
+    def _peek_seq(self) -> int:
+        """The SEQ of the next command; it is used up only when a command goes out, so SEQ
+        rolls by one on the wire, the final stop frame included (ICD section 2)."""
+        return (self._seq + 1) & 0x0F
+
+    def _send(self, cmd: board1.Command):  # noqa: ANN202 - the driver's reply coroutine
+        self._seq = cmd.seq
+        return self.b1.start(cmd)
 
     async def send_stop(self) -> None:
         """A stop frame on COM1, waiting at most one reply deadline for its answer."""
         try:
-            await self.b1.exchange(board1.Command.stop(self._next_seq()))
+            rep, _ = await self._send(board1.Command.stop(self._peek_seq()))
             self.stop_sent = True
+            del rep
         except (LinkError, OSError):
             pass
 
+    def _position(self) -> tuple[float, float]:
+        """The position sensor's reading in the world.  While POS_LOST its counters are
+        frozen (ICD section 3), so when it comes back it is off by the distance driven
+        blind: the first reading after a loss is re-anchored on the estimate (which
+        crossed the gap on odometry and the compass), and the sensor counts on from
+        there."""
+        x = self.cfg.start[0] + self.b2.x_counts * M_PER_COUNT + self._pos_offset[0]
+        y = self.cfg.start[1] + self.b2.y_counts * M_PER_COUNT + self._pos_offset[1]
+        if self._pos_lost_seen:
+            self._pos_lost_seen = False
+            assert self.ekf is not None
+            ex, ey = float(self.ekf.x[0]), float(self.ekf.x[1])
+            self._pos_offset = (self._pos_offset[0] + ex - x, self._pos_offset[1] + ey - y)
+            self.log(f"COM2: the position sensor is back after POS_LOST; re-anchored on the "
+                     f"estimate ({math.hypot(ex - x, ey - y) * 1000:.0f} mm from where its "
+                     f"frozen counters said)")
+            x, y = ex, ey
+        return x, y
+
+    def _drain_notes(self) -> None:
+        for drv in (self.b1, self.b2):
+            while drv.notes:
+                self.log(drv.notes.pop(0))
+
+    async def _confirmed(self, drv: Board1Driver | Board2Driver, send, forget,  # noqa: ANN001
+                         what: str) -> Any:
+        """Two replies in a row that agree: the second judged plausible against the first
+        by the driver's gates (the robot stands still).  A disagreement forgets both."""
+        first = None
+        for _ in range(STARTUP_TRIES):
+            before = drv.stats.implausible
+            rep, _ = await send()
+            self._drain_notes()
+            if rep is not None:
+                if first is not None:
+                    return rep
+                first = rep
+            elif drv.stats.implausible > before:
+                forget()
+                first = None
+        raise MasterError(f"{what}: no two replies in a row that agree in {STARTUP_TRIES} "
+                          f"tries ({drv.describe()})")
+
     async def startup(self) -> float:
         notes: list[str] = []
-        problems = await probe(self.b1, self.b2, notes=notes)
+        problems = await probe(self.b1, self.b2, tries=STARTUP_TRIES, notes=notes,
+                               stop1=lambda: self._send(board1.Command.stop(self._peek_seq())))
         if problems:
             raise MasterError("; ".join(problems))
         for n in notes:
             self.log(n)
-        rep, _ = await self.b2.request(board2.REQ_ZERO)
-        if rep is None:
-            raise MasterError("no reply to 'Z' on COM2 at start")
-        rep2, _ = await self.b2.request(board2.REQ_ALL)
-        if rep2 is None or rep2.hdg is None:
-            raise MasterError("no reply to 'A' on COM2 at start")
+        for _ in range(STARTUP_TRIES):
+            rep, _ = await self.b2.request(board2.REQ_ZERO)
+            if rep is not None:
+                break
+        else:
+            raise MasterError(f"no reply to 'Z' on COM2 at start in {STARTUP_TRIES} tries "
+                              f"({self.b2.describe()})")
+        rep2 = await self._confirmed(self.b2, lambda: self.b2.request(board2.REQ_ALL),
+                                     self.b2.forget, "COM2 'A' at start")
+        # the encoder base: stop frames until two replies agree
+        self.b1.rebase()
+        await self._confirmed(self.b1, lambda: self._send(board1.Command.stop(
+            self._peek_seq())), self.b1.rebase, "COM1 encoder base at start")
         if rep2.hdg_invalid:
             self.log("compass HDG_INVALID at start: initial heading uncertain")
+        if rep2.pos_lost:  # counters frozen since 'Z': re-anchor when the sensor comes back
+            self._pos_lost_seen = True
+            self.log("position sensor POS_LOST at start: odometry only until it is back")
         theta0 = hdg_to_heading(rep2.hdg)
         x0, y0 = self.cfg.start
         # filterpy imports scipy (~0.7 s): only a master that starts pays for it, not every
@@ -183,7 +261,7 @@ class Master:
         from .estimation import Odometry, PaperEKF
         self.odo = Odometry(x0, y0, theta0, self.cfg.track_m)
         self.ekf = PaperEKF(x0, y0, theta0, self.cfg.track_m, count_m=self.count_m)
-        self.b1.rebase()
+        self.b1.left_counts = self.b1.right_counts = 0
         return theta0
 
     async def run(self) -> MasterResult:
@@ -214,7 +292,8 @@ class Master:
             raise
         finally:
             gc.unfreeze()  # a worker runs many masters: let the next run's collector see all
-        await self.send_stop()
+        if not self.stop_sent:  # the loop ended on the goal with a stop frame answered
+            await self.send_stop()
         result.stop_sent = self.stop_sent
         result.time_s = result.t_end - t_start
         return result
@@ -223,7 +302,7 @@ class Master:
         cfg = self.cfg
         assert self.odo is not None and self.ekf is not None
         loop = asyncio.get_running_loop()
-        cmd = board1.Command.stop(self._next_seq())
+        cmd = board1.Command.stop(self._peek_seq())
         t0 = self.clock.now()
         k = 0
         missed = 0
@@ -233,6 +312,8 @@ class Master:
         reached = False
         reason = "time limit"
         prev_l, prev_r = self.b1.left_counts, self.b1.right_counts
+        k_odo = -1  # the cycle of the last accepted COM1 reply
+        max_step = 0.0
         while True:
             t_k = t0 + k * PERIOD_S
             now = self.clock.now()
@@ -249,11 +330,11 @@ class Master:
                 break
             c0 = loop.time()
             if cfg.sequential:
-                r1, ms1 = await self.b1.exchange(cmd)
+                r1, ms1 = await self._send(cmd)
                 r2, ms2 = await self.b2.request(board2.REQ_ALL)
             else:
                 # both requests on the wire now, then both replies: no task for either
-                p1 = self.b1.start(cmd)
+                p1 = self._send(cmd)
                 try:
                     p2 = self.b2.start(board2.REQ_ALL)
                 except BaseException:
@@ -265,21 +346,31 @@ class Master:
                 finally:
                     p2.close()  # not awaited if p1 raised; a no-op once finished
             cycle_ms.append((loop.time() - c0) * 1000)
+            self.stop_sent = r1 is not None and cmd.pwm1 == 0 and cmd.pwm2 == 0
             w0 = time.perf_counter()
+            if self.b1.notes or self.b2.notes:
+                self._drain_notes()
             # -- estimation
             dl = (self.b1.left_counts - prev_l) * self.count_m
             dr = (self.b1.right_counts - prev_r) * self.count_m
             prev_l, prev_r = self.b1.left_counts, self.b1.right_counts
             if r1 is not None:
+                ox, oy = self.odo.x[0], self.odo.x[1]
                 self.odo.step(dr, dl)
+                step = math.hypot(self.odo.x[0] - ox, self.odo.x[1] - oy) / max(1, k - k_odo)
+                if step > max_step:
+                    max_step = step
+                k_odo = k
                 self.ekf.predict_wheels(dr, dl)
             mx = my = mth = None
             if r2 is not None:
-                if not r2.pos_lost:
-                    mx = cfg.start[0] + self.b2.x_counts * M_PER_COUNT
-                    my = cfg.start[1] + self.b2.y_counts * M_PER_COUNT
+                if r2.pos_lost:
+                    self._pos_lost_seen = True
+                else:
+                    mx, my = self._position()
                 if not r2.hdg_invalid:
                     mth = hdg_to_heading(r2.hdg)  # type: ignore[arg-type]
+                mx, my, mth = self.ekf.gate(mx, my, mth)
                 self.ekf.correct(mx, my, mth)
             # -- links
             for drv in (self.b1, self.b2):
@@ -294,6 +385,8 @@ class Master:
                 elif drv.name in down_since:
                     self.log(f"{drv.name} link back after "
                              f"{t_k - down_since.pop(drv.name):.2f} s")
+            if reached:  # the stop frame of the cycle before went out this cycle
+                break
             # -- control
             x, y, th = self.ekf.x.tolist()
             dgoal = math.hypot(cfg.goal[0] - x, cfg.goal[1] - y)
@@ -311,21 +404,20 @@ class Master:
             if dgoal <= cfg.tolerance_m:
                 reached, reason = True, "goal reached"
             if reached or down_since:
-                cmd = board1.Command.stop(self._next_seq())
+                cmd = board1.Command.stop(self._peek_seq())
             else:
-                cmd = command_from_velocities(self._next_seq(), vr, vl, cfg.min_duty)
+                cmd = command_from_velocities(self._peek_seq(), vr, vl, cfg.min_duty)
             cms = (time.perf_counter() - w0) * 1000
             compute_ms.append(cms)
             if self._writer is not None or self._rows is not None:
                 self._row(t_k, k, mx, my, mth, dgoal, theta_err, vr, vl, cmd, ms1, ms2, r1, r2,
                           bool(down_since), ob, cms)
             k += 1
-            if reached:
-                break
         return MasterResult(reached, reason, k, 0.0, missed, tuple(self.odo.x),  # type: ignore
                             tuple(float(v) for v in self.ekf.x), self.clock.now(),  # type: ignore
                             self.b1.stats.as_dict(), self.b2.stats.as_dict(), compute_ms,
-                            cycle_ms)
+                            cycle_ms, max_odometry_step_m=max_step,
+                            ekf_gated=dict(self.ekf.gated))
 
     def _row(self, t, k, mx, my, mth, dgoal, terr, vr, vl, cmd, ms1, ms2, r1, r2, down, ob,
              cms) -> None:  # noqa: ANN001
