@@ -2,8 +2,12 @@
 
 Each node takes frames with their times (``on_frame``) and says when it next
 has to send (``next_deadline`` / ``handle_timer``); every periodic frame is
-on an absolute schedule t0 + k * period.  A frame with a wrong DLC or an
-unknown id is counted and ignored.
+on an absolute schedule t0 + k * period.  A timer that fires late (a host
+stall, a slow start) sends the frame of the current slot once and skips the
+missed ones, as a real node's periodic timer does: no burst, and a rolling
+counter advances by one per frame actually sent.  Skipped slots are counted
+(``NodeStats.skipped_slots``).  A frame with a wrong DLC or an unknown id is
+counted and ignored.
 
 * drive (0x02): DRIVE_CMD -> wheel surface speeds (servo amplifiers); no
   DRIVE_CMD for 100 ms stops the wheels and sets status bit 0 until the next
@@ -36,6 +40,7 @@ class NodeStats:
     frames_out: int = 0
     wrong_dlc: int = 0
     unknown_id: int = 0
+    skipped_slots: int = 0
     events: list[tuple[float, str]] = field(default_factory=list)
 
 
@@ -72,6 +77,11 @@ class Node:
         for msg, (p, k, s) in sorted(self._sched.items()):
             t = s + k * p
             if t <= now + 1e-12:
+                late = int((now + 1e-12 - t) / p)  # whole slots missed since this one
+                if late:
+                    k += late
+                    t = s + k * p
+                    self.stats.skipped_slots += late
                 self._at(t)
                 fields = self.fields(msg, t)
                 out.append(cdb.encode(msg, fields))

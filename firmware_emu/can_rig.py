@@ -93,11 +93,13 @@ class CanRig:
 
     async def start(self) -> None:
         cfg = self.cfg
-        self.t0 = self.clock.now()
+        # the simulator first: making it loads the compiled kernels (0.4 s on a cold
+        # process), which must not fall between t0 and the nodes' first frames
         self.sim = Simulator(cfg.scenario, seed=cfg.seed, engine="scalar")
+        self.t0 = self.clock.now()
         # the nodes share an in-process bus; on python-can it is joined to the real bus by
         # one gateway port, which also sees every frame there is to log
-        self.memory = MemoryCanBus()
+        self.memory = MemoryCanBus(cfg.channel)
         if cfg.bus != "memory":
             self._gateway = CanGateway(self.memory, PythonCanPort(
                 can.Bus(interface=cfg.bus, channel=cfg.channel, receive_own_messages=False),

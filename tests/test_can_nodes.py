@@ -173,3 +173,31 @@ async def test_python_can_virtual_bus_and_bus_log(tmp_path, ext):
     for m in back:
         if m.arbitration_id in (0x181, 0x201):
             cdb.decode(m.arbitration_id, bytes(m.data))  # every logged frame decodes
+    # wall-clock stamps (the .asc said "Begin Triggerblock ... 1970" with monotonic ones),
+    # and the bus's interface channel, not a node name
+    import time
+    if ext == ".log":
+        assert abs(back[0].timestamp - time.time()) < 60
+        assert {m.channel for m in back} == {f"hil-test-{ext}"}
+    else:  # ASC keeps the start's date in its header and times relative to it
+        assert time.strftime("%b %d") in log.read_text().splitlines()[3]
+
+
+def test_a_late_timer_sends_the_current_slot_once_and_skips_the_missed_ones():
+    """A real node's periodic timer skips missed slots: after a 0.4 s stall the drive node
+    sends one DRIVE_FB (issue 15 saw 20 within 5 ms, its counter running 1 to 0x17)."""
+    from firmware_emu.can_nodes import DriveNode
+    from sim import Simulator
+
+    sim = Simulator(load_scenario("adaptive-line"), engine="scalar")
+    node = DriveNode(sim, t0=0.0)
+    out = node.handle_timer(0.4005)
+    names = [cdb.decode(fid, data)[0] for fid, data in out]
+    assert names.count("DRIVE_FB") == 1 and names.count("HEARTBEAT_DRIVE") == 1
+    fb = [cdb.decode(fid, data)[1] for fid, data in out if fid == 0x181][0]
+    assert fb["counter"] == 1
+    assert node.stats.skipped_slots == 20  # DRIVE_FB slots 0-19 (0.4 s is slot 20)
+    assert node.next_deadline() == pytest.approx(0.42)
+    # on time again: one frame a slot, the counter by one
+    out = node.handle_timer(0.42)
+    assert [cdb.decode(f, d)[1]["counter"] for f, d in out if f == 0x181] == [2]

@@ -39,12 +39,22 @@ class CanPort:
 
 
 class MemoryCanBus:
-    """Every frame sent on one port reaches every other port (and the loggers)."""
+    """Every frame sent on one port reaches every other port (and the loggers).
 
-    def __init__(self) -> None:
+    The loggers get wall-clock stamps (time.time() when the bus was made, plus the loop
+    time since: a log says when the run happened, also in virtual time) and ``channel``,
+    the bus's interface name, as a candump log names its interface."""
+
+    def __init__(self, channel: str = "hil") -> None:
         self.ports: list[MemoryCanPort] = []
         self.loggers: list[Any] = []
         self.taps: list[Any] = []  # f(src, t, fid, data) for every frame (a gateway)
+        self.channel = channel
+        try:
+            loop_now = asyncio.get_running_loop().time()
+        except RuntimeError:
+            loop_now = time.monotonic()
+        self.wall_offset = time.time() - loop_now
 
     def port(self, name: str) -> MemoryCanPort:
         p = MemoryCanPort(self, name)
@@ -60,8 +70,8 @@ class MemoryCanBus:
             if p is not src and not p.closed:
                 p._queue.put_nowait((t, fid, data))
         if self.loggers:
-            msg = can.Message(timestamp=t, arbitration_id=fid, data=data, is_extended_id=False,
-                              channel=src.name)
+            msg = can.Message(timestamp=t + self.wall_offset, arbitration_id=fid, data=data,
+                              is_extended_id=False, channel=self.channel)
             for lg in self.loggers:
                 lg.on_message_received(msg)
 
