@@ -232,9 +232,12 @@ def test_a_capture_decodes_back_to_the_frames_the_telemetry_counted(tmp_path):
     for name in ("rig", "m1"):
         cap = read_pcapng((tmp_path / f"{name}.pcapng").read_bytes())
         cmds = [board1.Command.decode(p.data) for p in cap.frames(1, TO_BOARD)]
-        # the start-up stop frame, the first cycle's stop frame, then in cycle k + 1 the
-        # command telemetry row k computed (the last row's goes out as the final stop)
-        sent = [(c.seq, c.dir1, c.dir2, c.brake, c.pwm1, c.pwm2) for c in cmds[2:]]
+        # the start-up's stop frames (the probe's, then two in a row that agree for the
+        # encoder base), the first cycle's stop frame, then in cycle k + 1 the command
+        # telemetry row k computed (the last row's goes out as the final stop)
+        assert [c.seq for c in cmds[:4]] == [1, 2, 3, 4]
+        assert all(c.pwm1 == c.pwm2 == 0 for c in cmds[:4])
+        sent = [(c.seq, c.dir1, c.dir2, c.brake, c.pwm1, c.pwm2) for c in cmds[4:]]
         logged = [tuple(int(r[k]) for k in ("seq", "dir1", "dir2", "brake", "pwm1", "pwm2"))
                   for r in rows]
         assert len(rows) > 100 and sent[:len(rows) - 1] == logged[:-1]
@@ -243,6 +246,10 @@ def test_a_capture_decodes_back_to_the_frames_the_telemetry_counted(tmp_path):
         assert len(replies) == res.com1["frames"] + res.com1["stale"] + 1
         assert len(cap.frames(2, TO_PC104)) == res.com2["frames"] + res.com2["stale"]
         assert not cap.frames(1, TO_PC104, (FRAME_BAD, PARTIAL, STRAY))
+        # written in time order (capinfos: "Strict time order: True"); 302 of 614 packets
+        # were earlier than the one before them when each was written as it completed
+        ts = [p.t for p in cap.packets]
+        assert ts == sorted(ts)
     # the board's view and the master's view are the same bytes
     a = read_pcapng((tmp_path / "rig.pcapng").read_bytes())
     b = read_pcapng((tmp_path / "m1.pcapng").read_bytes())

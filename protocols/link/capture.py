@@ -2,8 +2,11 @@
 
 ``CaptureFile.record(port, direction, data, times)`` takes bytes with their
 wire-completion times (the loop's clock: time.monotonic() in real time) and
-writes one packet per frame as soon as the frame is complete (format:
-``protocols.capture``, docs/capture.md).  ``CapturingTransport`` wraps any
+writes one packet per frame (format: ``protocols.capture``, docs/capture.md), in
+time order: packets wait in a heap for ``REORDER_S`` of loop time before they are
+written, because they are cut in the order their frames complete, not in the order of
+their stamps (a command written now is stamped with its wire completion 5 T_byte
+later; a reply read late is stamped back to when its bytes were on the wire).  ``CapturingTransport`` wraps any
 transport of the master's side: bytes written are stamped with their estimated
 completion (write time + (k+1) T_byte), bytes read with their read time.
 """
@@ -11,6 +14,8 @@ completion (write time + (k+1) T_byte), bytes read with their read time.
 from __future__ import annotations
 
 import asyncio
+import heapq
+import itertools
 import time
 from typing import IO
 
@@ -27,6 +32,10 @@ from ..capture import (
 from ..errors import ConfigError
 from ..uart import UartTx
 from .transport import Chunk, Transport
+
+#: how long a packet waits before it is written: well above the longest frame at the
+#: slowest baud rate in use (9 bytes at 1200 baud: 75 ms) and any read delay
+REORDER_S = 0.5
 
 DESCRIPTIONS = {"com1": "COM1: board I (PWM and encoders)",
                 "com2": "COM2: board II (compass and position)"}
@@ -51,6 +60,8 @@ class CaptureFile:
             self._f.write(encode_idb(p, DESCRIPTIONS.get(p, p)))
         self.packets = 0
         self._unflushed = 0
+        self._heap: list[tuple[float, int, str, Packet]] = []
+        self._order = itertools.count()
 
     def record(self, port: str, direction: int, data: bytes, times: list[float]) -> None:
         if self._f is None or not data:
@@ -59,14 +70,23 @@ class CaptureFile:
             self.write(port, pkt)
 
     def write(self, port: str, pkt: Packet) -> None:
-        """One packet, already cut (the tap segments for its own display)."""
+        """One packet, already cut (the tap segments for its own display); it goes to the
+        file once every packet stamped before it can have come in."""
         if self._f is None:
             return
-        self._f.write(encode_epb(self._iface[port], pkt, self.offset_ns))
-        self.packets += 1
-        self._unflushed += 1
+        heapq.heappush(self._heap, (pkt.t, next(self._order), port, pkt))
+        self._release(_loop_time() - REORDER_S)
+
+    def _release(self, before: float) -> None:
+        heap, f = self._heap, self._f
+        assert f is not None
+        while heap and heap[0][0] <= before:
+            _, _, port, pkt = heapq.heappop(heap)
+            f.write(encode_epb(self._iface[port], pkt, self.offset_ns))
+            self.packets += 1
+            self._unflushed += 1
         if self._unflushed >= 64:
-            self._f.flush()
+            f.flush()
             self._unflushed = 0
 
     def close(self) -> None:
@@ -75,6 +95,7 @@ class CaptureFile:
         for (port, _d), seg in self._seg.items():
             for pkt in seg.flush():
                 self.write(port, pkt)
+        self._release(float("inf"))
         self._f.close()
         self._f = None
 
