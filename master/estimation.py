@@ -24,7 +24,7 @@ import math
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from .kernels import joseph_identity, motion, warm_up
+from .kernels import kernels
 
 #: chi-square quantiles at 0.999: 2 degrees of freedom (position), 1 (heading)
 GATE_CHI2_POS = 13.816
@@ -92,7 +92,7 @@ class PaperEKF(ExtendedKalmanFilter):
         self._by_rows: dict[tuple[int, ...], tuple] = {}  # H, R, Hx, residual per row set
         self.gated = {"position": 0, "heading": 0, "reopened": 0}
         self._gated_run = {"position": 0, "heading": 0}
-        warm_up()
+        self._motion, self._joseph = kernels()
 
     def gate(self, x_m: float | None, y_m: float | None, theta_rad: float | None
              ) -> tuple[float | None, float | None, float | None]:
@@ -131,8 +131,8 @@ class PaperEKF(ExtendedKalmanFilter):
         """filterpy's ``predict`` with x- = f(x, u), F = A and Q = B Gamma B^T + Q_sys
         (eqs. 13-16), the three computed by one compiled call (``kernels.motion``: ``f``
         and ``jacobians`` written out; checked against them in tests/test_master.py)."""
-        self._x_pred, self.F, self.Q = motion(self.x, float(dR), float(dL), self.b,
-                                              self.k_wheel, self.count_var, self.Q_sys)
+        self._x_pred, self.F, self.Q = self._motion(self.x, float(dR), float(dL), self.b,
+                                                    self.k_wheel, self.count_var, self.Q_sys)
         self.predict()
         self.x[2] = wrap(self.x[2])
 
@@ -165,7 +165,7 @@ class PaperEKF(ExtendedKalmanFilter):
         _, _, R, residual = model
         P = self.P
         if len(rows) == 3:  # H = I, the usual case: one compiled call
-            self.x, self.P, self.S, self.SI, self.K, self.y = joseph_identity(self.x, P, z, R)
+            self.x, self.P, self.S, self.SI, self.K, self.y = self._joseph(self.x, P, z, R)
         else:
             idx = list(rows)
             PHT = P[:, idx]

@@ -12,6 +12,10 @@ from __future__ import annotations
 
 import math
 import os
+import subprocess
+import sys
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -105,3 +109,52 @@ def warm_up() -> None:
     eye = np.eye(3)
     motion(np.zeros(3), 0.0, 0.0, 0.2, 0.02, 1e-6, eye)
     joseph_identity(np.zeros(3), eye, np.zeros(3), eye)
+
+
+_defer = False
+_compiling: subprocess.Popen | None = None
+
+
+def defer_compilation() -> None:
+    """For a program that must drive soon after it starts (``hil master``): when the kernels
+    are not in numba's cache yet (a fresh checkout, a new install), ``kernels()`` hands out
+    their plain Python versions (the same results to the bit, tested) and compiles the
+    cache in a background process for the next start, instead of holding the first
+    driving command up by the compilation (1.6 s here).  Process-wide: set by the
+    command-line layer only."""
+    global _defer
+    _defer = True
+
+
+def kernels() -> tuple[Callable[..., tuple], Callable[..., tuple]]:
+    """(motion, joseph_identity), compiled and loaded now, or (deferred, not cached yet)
+    their Python versions."""
+    if not hasattr(motion, "py_func"):  # HIL_NO_JIT, or no numba: plain functions already
+        return motion, joseph_identity
+    if _defer and not all(_cached(k) for k in (motion, joseph_identity)):
+        _compile_elsewhere()
+        return motion.py_func, joseph_identity.py_func  # type: ignore[attr-defined]
+    warm_up()
+    return motion, joseph_identity
+
+
+def _cached(kernel: Any) -> bool:
+    """numba's cache index for ``kernel`` exists (numba's own locator chose where: beside
+    the source, or the user's cache folder where the package folder is read-only)."""
+    try:
+        return os.path.exists(kernel._cache._cache_file._index_path)
+    except AttributeError:  # numba's private layout changed: load (or compile) now
+        return True
+
+
+def _compile_elsewhere() -> None:
+    global _compiling
+    if _compiling is not None:
+        return
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+    _compiling = subprocess.Popen(
+        [sys.executable, "-c", "import os; os.nice(10); import master.kernels as k; "
+         "k.warm_up()"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL, start_new_session=True, env={**os.environ,
+                                                                "PYTHONPATH": path})

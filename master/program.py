@@ -54,7 +54,10 @@ STARTUP_TRIES = 20
 
 
 class MasterError(HilError):
-    """The run could not go on (a link lost, the wrong board answering)."""
+    """The run could not go on (a link lost, the wrong board answering).  ``result`` is
+    what the run had done until then (None when it ended before the first cycle)."""
+
+    result: MasterResult | None = None
 
 
 @dataclass
@@ -161,6 +164,9 @@ class Master:
         self.stop_requested = asyncio.Event()
         self.stop_sent = False
         self._seq = 0
+        self._progress = (0, 0, 0.0)  # cycles, missed periods, largest odometry step
+        self._compute_ms: list[float] = []
+        self._cycle_ms: list[float] = []
         self._pos_offset = (0.0, 0.0)  # position sensor to world, re-anchored after POS_LOST
         self._pos_lost_seen = False
 
@@ -179,9 +185,8 @@ class Master:
     async def send_stop(self) -> None:
         """A stop frame on COM1, waiting at most one reply deadline for its answer."""
         try:
-            rep, _ = await self._send(board1.Command.stop(self._peek_seq()))
+            await self._send(board1.Command.stop(self._peek_seq()))
             self.stop_sent = True
-            del rep
         except (LinkError, OSError):
             pass
 
@@ -211,8 +216,9 @@ class Master:
 
     async def _confirmed(self, drv: Board1Driver | Board2Driver, send, forget,  # noqa: ANN001
                          what: str) -> Any:
-        """Two replies in a row that agree: the second judged plausible against the first
-        by the driver's gates (the robot stands still).  A disagreement forgets both."""
+        """Two replies that agree: the second judged plausible against the first by the
+        driver's gates (the robot stands still; a timeout between them does not matter).
+        A disagreement forgets both."""
         first = None
         for _ in range(STARTUP_TRIES):
             before = drv.stats.implausible
@@ -269,7 +275,7 @@ class Master:
             self._writer.writerow(TELEMETRY_COLUMNS)
         if self._rows is not None:
             self._rows.append(list(TELEMETRY_COLUMNS))
-        t_start = self.clock.now()
+        t_start = self._t_start = self.clock.now()
         try:
             await self.startup()
             # filterpy brought in scipy: a few hundred thousand long-lived objects that
@@ -284,15 +290,20 @@ class Master:
         except LinkError as e:
             await self.send_stop()
             name = "COM1" if e.port == self.b1.tr.name else "COM2"
-            raise MasterError(f"{name} link lost: {e} (the board or the rig went away); "
-                              f"motors: stop frame {'sent' if self.stop_sent else 'NOT sent'}"
-                              ) from e
+            err = MasterError(f"{name} link lost: {e} (the board or the rig went away); "
+                              f"motors: stop frame {'sent' if self.stop_sent else 'NOT sent'}")
+            err.result = self._failed(str(err))
+            raise err from e
+        except MasterError as e:
+            await self.send_stop()
+            e.result = self._failed(str(e))
+            raise
         except BaseException:
             await self.send_stop()
             raise
         finally:
             gc.unfreeze()  # a worker runs many masters: let the next run's collector see all
-        if not self.stop_sent:  # the loop ended on the goal with a stop frame answered
+        if not self.stop_sent:  # unless the last command answered was a stop frame (the goal)
             await self.send_stop()
         result.stop_sent = self.stop_sent
         result.time_s = result.t_end - t_start
@@ -306,8 +317,8 @@ class Master:
         t0 = self.clock.now()
         k = 0
         missed = 0
-        compute_ms: list[float] = []
-        cycle_ms: list[float] = []
+        compute_ms: list[float] = self._compute_ms
+        cycle_ms: list[float] = self._cycle_ms
         down_since: dict[str, float] = {}
         reached = False
         reason = "time limit"
@@ -413,11 +424,24 @@ class Master:
                 self._row(t_k, k, mx, my, mth, dgoal, theta_err, vr, vl, cmd, ms1, ms2, r1, r2,
                           bool(down_since), ob, cms)
             k += 1
-        return MasterResult(reached, reason, k, 0.0, missed, tuple(self.odo.x),  # type: ignore
-                            tuple(float(v) for v in self.ekf.x), self.clock.now(),  # type: ignore
-                            self.b1.stats.as_dict(), self.b2.stats.as_dict(), compute_ms,
-                            cycle_ms, max_odometry_step_m=max_step,
-                            ekf_gated=dict(self.ekf.gated))
+            self._progress = (k, missed, max_step)
+        return self._result(reached, reason)
+
+    def _failed(self, reason: str) -> MasterResult:
+        r = self._result(False, f"error: {reason}")
+        r.time_s = r.t_end - self._t_start
+        return r
+
+    def _result(self, reached: bool, reason: str) -> MasterResult:
+        """The run's result so far (also for a run that ends in an error)."""
+        k, missed, max_step = self._progress
+        odo = tuple(float(v) for v in self.odo.x) if self.odo is not None else (math.nan,) * 3
+        ekf = tuple(float(v) for v in self.ekf.x) if self.ekf is not None else (math.nan,) * 3
+        return MasterResult(reached, reason, k, 0.0, missed, odo, ekf,  # type: ignore[arg-type]
+                            self.clock.now(), self.b1.stats.as_dict(), self.b2.stats.as_dict(),
+                            self._compute_ms, self._cycle_ms, self.stop_sent,
+                            max_odometry_step_m=max_step,
+                            ekf_gated=dict(self.ekf.gated) if self.ekf is not None else {})
 
     def _row(self, t, k, mx, my, mth, dgoal, terr, vr, vl, cmd, ms1, ms2, r1, r2, down, ob,
              cms) -> None:  # noqa: ANN001

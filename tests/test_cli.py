@@ -89,3 +89,60 @@ def test_rig_serves_a_board_on_an_existing_tty():
     finally:
         os.close(master_fd)
         os.close(slave_fd)
+
+
+# -- exit statuses, --json on every ending, paths where the user stands (issue 15) -------------
+def hil_in(cwd, *args: str, timeout: float = 90) -> subprocess.CompletedProcess:  # noqa: ANN001
+    """``hil`` as a user runs it from a folder of their own (the package importable, as
+    after pip install)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, "-m", "tools.cli", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_a_missing_port_is_a_runtime_error_and_json_still_prints(tmp_path):
+    p = hil_in(tmp_path, "master", "--com1", "/dev/nope-1", "--com2", "/dev/nope-2",
+               "--goal", "1,1", "--json")
+    assert p.returncode == 1, p.stderr
+    [line] = p.stderr.strip().splitlines()
+    assert "--com1" in line and "/dev/nope-1" in line and "Traceback" not in p.stderr
+    d = json.loads(p.stdout)
+    assert d["goal_reached"] is False and d["reason"].startswith("error: --com1")
+
+
+@pytest.mark.realtime
+def test_run_from_a_folder_of_ones_own_time_limit_and_paths(tmp_path):
+    """--scenario ./myscen.toml and --out myrun are the user's, relative to where they
+    stand (the rig was started in the project's folder: "cannot read scenario"); without
+    --out the run folder is ./runs/...; the time limit is exit 3, with the summary."""
+    (tmp_path / "myscen.toml").write_text(
+        (ROOT / "sim" / "scenarios" / "default.toml").read_text().replace(
+            'name = "default"', 'name = "mine"'))
+    p = hil_in(tmp_path, "run", "--scenario", "./myscen.toml", "--out", "myrun",
+               "--time-limit", "1", "--json")
+    assert p.returncode == 3, p.stderr
+    d = json.loads(p.stdout)
+    assert d["reason"] == "time limit" and d["scenario"] == "mine" and d["cycles"] > 30
+    assert d["run_dir"] == "myrun"
+    for name in ("telemetry.csv", "truth.csv", "trajectory.png", "summary.json"):
+        assert (tmp_path / "myrun" / name).is_file()
+    for key in ("implausible", "gated", "stale", "max_odometry_step_m"):
+        assert key in d
+    p = hil_in(tmp_path, "run", "--time-limit", "0.5", "--json")
+    assert p.returncode == 3, p.stderr
+    [run_dir] = (tmp_path / "runs").iterdir()
+    assert run_dir.name.endswith("-default") and (run_dir / "summary.json").is_file()
+
+
+@pytest.mark.realtime
+def test_run_that_gives_up_exits_1_with_its_summary(tmp_path):
+    """Board I hangs for good: the link goes down, the master gives up after --give-up-s;
+    --json prints the summary with the error (it printed nothing)."""
+    p = hil_in(tmp_path, "run", "--out", "r", "--fault", "com1:freeze=1+60", "--give-up-s",
+               "0.5", "--json")
+    assert p.returncode == 1, p.stderr
+    d = json.loads(p.stdout)
+    assert d["goal_reached"] is False and "link down" in d["reason"]
+    assert d["com1"]["timeouts"] >= 5
+    assert d["stop_sent"] is True  # on the wire before COM1 closed (the hung board ignores it)
+    assert "hil run: error:" in p.stderr and "Traceback" not in p.stderr

@@ -236,15 +236,19 @@ def test_main_job_over_ptys_reaches_goal(tmp_path):
 
 
 @pytest.mark.realtime
-def test_one_percent_corruption_on_both_ports(tmp_path):
-    p = _hil("run", "--out", str(tmp_path / "run"), "--json", "--fault", "com1:flip=0.01",
-             "--fault", "com2:flip=0.01", "--fault-seed", "5")
+def test_one_percent_drops_and_flips_on_both_ports_over_ptys(tmp_path):
+    """The fault soak's short real-time run: the issue's command (fault seed 14 once
+    jumped odometry 3 m), over ptys with wire timing."""
+    p = _hil("run", "--out", str(tmp_path / "run"), "--json", "--fault", "com1:drop=0.01",
+             "--fault", "com1:flip=0.01", "--fault", "com2:drop=0.01", "--fault",
+             "com2:flip=0.01", "--seed", "1", "--fault-seed", "14")
     assert p.returncode == 0, p.stderr
     s = json.loads(p.stdout)
     assert s["goal_reached"] and s["collisions"] == 0
     assert s["checksum_errors"] > 0 and s["timeouts"] > 0
-    flips = [json.loads(line) for line in (tmp_path / "run" / "faults.jsonl").open()]
-    assert len(flips) > 20 and {e["fault"] for e in flips} == {"flip"}
+    assert s["max_odometry_step_m"] <= 0.45 * 0.040  # top speed x 40 ms
+    faults = [json.loads(line) for line in (tmp_path / "run" / "faults.jsonl").open()]
+    assert len(faults) > 20 and {e["fault"] for e in faults} == {"flip", "drop"}
 
 
 @pytest.mark.realtime
@@ -302,7 +306,6 @@ def test_swapped_ports_are_recognised():
 
 
 @pytest.mark.parametrize("args,words", [
-    (["--com1", "/dev/nope-1", "--com2", "/dev/nope-2", "--goal", "1,1"], "--com1"),
     (["--com1", "/dev/null", "--com2", "/dev/null", "--goal", "1,x"], "two numbers"),
     (["--com1", "/dev/null", "--com2", "/dev/null", "--goal", "1,1", "--telemetry",
       "/proc/nope/t.csv"], "--telemetry"),

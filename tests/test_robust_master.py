@@ -275,3 +275,35 @@ def test_fault_soak_five_percent():
                for r in started) > 0
     assert sum(r.result.ekf_gated["position"] + r.result.ekf_gated["heading"]
                for r in started) > 0
+
+
+# -- start-up time: no compilation in front of the first driving command -------------------------
+def test_deferred_kernels_run_as_python_until_a_background_process_has_cached_them(tmp_path):
+    """``hil master`` on a fresh checkout: with numba's cache empty (a fresh
+    NUMBA_CACHE_DIR here), the EKF gets the kernels' Python versions at once and a
+    background process compiles the cache; the next start loads the compiled ones."""
+    import os
+    import subprocess
+    import sys
+
+    from .rigproc import ROOT
+
+    code = ("import time, master.kernels as k; k.defer_compilation(); "
+            "t = time.perf_counter(); m, j = k.kernels(); dt = time.perf_counter() - t; "
+            "print(hasattr(m, 'py_func'), round(dt, 3)); "
+            "k._compiling is None or k._compiling.wait(120)")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "PYTHONPATH": str(ROOT)}
+    env.pop("HIL_NO_JIT", None)
+
+    def start() -> tuple[bool, float]:
+        p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                           text=True, timeout=180, cwd=tmp_path)
+        assert p.returncode == 0, p.stderr
+        compiled, dt = p.stdout.split()
+        return compiled == "True", float(dt)
+
+    compiled, dt = start()
+    assert not compiled and dt < 0.1  # the Python versions, no compilation
+    assert list(tmp_path.rglob("*.nbi"))  # the background process filled the cache
+    compiled, _ = start()
+    assert compiled

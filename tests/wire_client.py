@@ -10,6 +10,7 @@ prints one JSON object per round.
 
 import json
 import os
+import select
 import sys
 import termios
 import time
@@ -31,9 +32,17 @@ def main() -> None:
         os.write(fd, req)
         data, stamps = b"", []
         deadline = t_req + 0.5
-        # busy-poll: a select() wake after a few ms idle is itself ~150 us late here,
-        # which would make the instrument, not the emulator, look late
-        while len(data) < n_rep and time.monotonic() < deadline:
+        # block in select(), never busy-poll: at SCHED_FIFO a spinning reader starved the
+        # kernel's pty worker on its CPU until RT throttling stepped in (the first byte
+        # written reached the emulator 80-190 ms late, sometimes past 500 ms).  A wake
+        # from select() is a little late, which only makes the emulator look slower,
+        # never faster than the wire
+        while len(data) < n_rep:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            if not select.select([fd], [], [], left)[0]:
+                continue
             try:
                 chunk = os.read(fd, 64)
             except BlockingIOError:

@@ -11,8 +11,6 @@ import termios
 import time
 import tty
 
-from protocols.link.clock import try_realtime_priority
-
 from .report import emit_json, quantile, table
 from .rigproc import RigChild
 
@@ -84,7 +82,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try_realtime_priority()
+    # the poller busy-polls (precise stamps) and so stays at normal priority: a spinning
+    # reader at SCHED_FIFO starves the kernel's pty worker on its CPU (docs/protocol.md,
+    # "Real-time rules").  The rig raises its own priority.
     with RigChild("--no-vision") as rig:
         time.sleep(0.3)
         c0, w0 = rig.cpu_seconds(), time.monotonic()

@@ -159,9 +159,8 @@ def run_main(args: argparse.Namespace) -> int:
     if scenario.goal is None:
         raise ConfigError(f"scenario {scenario.name} has no [goal]")
     _probe_interface(args.interface, args.channel)
-    out = Path(args.out) if args.out else Path(__file__).resolve().parents[1] / "runs" / (
-        time.strftime("%Y%m%d-%H%M%S") + f"-can-{scenario.name}")
-    out.mkdir(parents=True, exist_ok=True)
+    from .cmd_run import run_folder
+    out = run_folder(args.out, f"can-{scenario.name}")
     g = scenario.data["goal"]
     limit = args.time_limit or scenario.data["scenario"]["duration_s"]
     log = args.can_log or str(out / "bus.log")

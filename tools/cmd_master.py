@@ -9,6 +9,7 @@ import signal
 import sys
 from typing import IO, Any
 
+from master.kernels import defer_compilation
 from master.program import Master, MasterConfig, MasterError, MasterResult
 from master.vision import NoVision, SocketVision
 from protocols.errors import ConfigError, LinkError
@@ -17,6 +18,9 @@ from protocols.link.capture import CaptureFile, CapturingTransport
 from protocols.link.clock import try_realtime_priority
 
 from .cli import nonneg_float, point, positive_int
+
+EXIT_STATUSES = ("exit status: 0 goal reached, 1 runtime failure (a link lost, a port "
+                 "missing), 2 usage error, 3 time limit, 130 stopped (SIGINT, SIGTERM)")
 
 
 def controller_name(text: str) -> str:
@@ -50,7 +54,8 @@ def add_master_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("master", help="run the master program against two ports")
+    p = sub.add_parser("master", help="run the master program against two ports",
+                       epilog=EXIT_STATUSES)
     p.add_argument("--com1", help="board I port: pty path, /dev/ttyS0 or URL (required)")
     p.add_argument("--com2", help="board II port (required)")
     p.add_argument("--vision", help="vision source (the rig's Unix socket path); default none")
@@ -84,24 +89,26 @@ def stderr_log(msg: str) -> None:
 
 async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None,
                      baud: int, pcap: str | None = None) -> MasterResult:
-    """Open everything (a failure here is a usage error: nothing has moved), then run."""
+    """Open everything, then run.  A port that cannot be opened (missing, no permission)
+    is a runtime failure, MasterError (exit 1): the command was right, the machine is
+    not; nothing has moved."""
     capture = CaptureFile(pcap) if pcap else None
     try:
         t1 = SerialTransport(com1, baud)
     except LinkError as e:
-        raise ConfigError(f"--com1: {e}") from None
+        raise MasterError(f"--com1: {e}") from None
     try:
         t2 = SerialTransport(com2, baud)
     except LinkError as e:
         t1.close()
-        raise ConfigError(f"--com2: {e}") from None
+        raise MasterError(f"--com2: {e}") from None
     src: Any = SocketVision(vision) if vision else NoVision()
     try:
         await src.start()
     except LinkError as e:
         t1.close()
         t2.close()
-        raise ConfigError(f"--vision: {e}") from None
+        raise MasterError(f"--vision: {e}") from None
     if capture is not None:
         t1 = CapturingTransport(t1, capture, "com1", baud)
         t2 = CapturingTransport(t2, capture, "com2", baud)
@@ -134,30 +141,54 @@ def main(args: argparse.Namespace) -> int:
     cfg = MasterConfig(goal=args.goal, start=args.start, tolerance_m=args.tolerance,
                        time_limit_s=args.time_limit, avoidance=args.avoidance,
                        min_duty=args.min_duty, give_up_s=args.give_up_s, telemetry=tel,
-                       log=stderr_log, controller=args.controller)
+                       log=stderr_log, controller=args.controller, baud=args.baud)
     try_realtime_priority()
+    defer_compilation()
     try:
-        res = run(lambda: run_master(cfg, args.com1, args.com2, args.vision, args.baud,
-                                     args.pcap))
+        res: MasterResult | None = run(lambda: run_master(cfg, args.com1, args.com2,
+                                                          args.vision, args.baud, args.pcap))
+        failure = None
     except MasterError as e:
-        print(f"hil master: error: {e}", file=sys.stderr)
-        return 1
+        res, failure = e.result, str(e)
     finally:
         if tel is not None:
             tel.close()
-    out = {"goal_reached": res.goal_reached, "reason": res.reason, "cycles": res.cycles,
-           "time_s": round(res.time_s, 3), "missed_periods": res.missed_periods,
-           "ekf": [round(v, 4) for v in res.ekf], "odometry": [round(float(v), 4)
-                                                              for v in res.odometry],
-           "com1": res.com1, "com2": res.com2, "stop_sent": res.stop_sent}
+    if failure is not None:
+        print(f"hil master: error: {failure}", file=sys.stderr)
     if args.json:
-        print(json.dumps(out))
-    else:
+        print(json.dumps(result_json(res, failure)))
+    elif res is not None and failure is None:
         print(f"{res.reason} after {res.time_s:.1f} s ({res.cycles} cycles); EKF "
               f"({res.ekf[0]:.3f}, {res.ekf[1]:.3f}) m; COM1 {res.com1['frames']} frames, "
-              f"{res.com1['timeouts']} timeouts; COM2 {res.com2['frames']} frames, "
-              f"{res.com2['timeouts']} timeouts")
+              f"{res.com1['timeouts']} timeouts, {res.com1['implausible']} implausible; COM2 "
+              f"{res.com2['frames']} frames, {res.com2['timeouts']} timeouts, "
+              f"{res.com2['implausible']} implausible, {res.com2['stale']} stale")
+    return exit_status(res, failure)
+
+
+def exit_status(res: MasterResult | None, failure: str | None) -> int:
+    """0 at the goal, 1 on a runtime failure (a port missing included), 3 at the time
+    limit, 130 when stopped by SIGINT or SIGTERM (2, a usage error, never gets here)."""
+    if failure is not None or res is None:
+        return 1
     if res.reason == "stopped":
         return 130
     return 0 if res.goal_reached else 3
+
+
+def result_json(res: MasterResult | None, failure: str | None = None) -> dict[str, Any]:
+    """The master's summary, however the run ended (``failure``: the error's one line)."""
+    if res is None:
+        return {"goal_reached": False, "reason": f"error: {failure}", "cycles": 0,
+                "stop_sent": False}
+    return {"goal_reached": res.goal_reached,
+            "reason": f"error: {failure}" if failure else res.reason, "cycles": res.cycles,
+            "time_s": round(res.time_s, 3), "missed_periods": res.missed_periods,
+            "ekf": [round(v, 4) for v in res.ekf],
+            "odometry": [round(float(v), 4) for v in res.odometry],
+            "stale": {"com1": res.com1["stale"], "com2": res.com2["stale"]},
+            "implausible": {"com1": res.com1["implausible"], "com2": res.com2["implausible"]},
+            "gated": dict(res.ekf_gated),
+            "max_odometry_step_m": round(res.max_odometry_step_m, 4),
+            "com1": res.com1, "com2": res.com2, "stop_sent": res.stop_sent}
 

@@ -8,14 +8,12 @@ import argparse
 import csv
 import json
 import math
-import os
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+from master.kernels import defer_compilation
 from master.program import MasterConfig, MasterError
 from protocols.errors import ConfigError
 from protocols.link import run as run_loop
@@ -23,16 +21,23 @@ from protocols.link.clock import try_realtime_priority
 from sim import Scenario
 
 from .cli import nonneg_float
-from .cmd_master import add_master_arguments, open_telemetry, refuse_ir_controller, run_master
+from .cmd_master import (
+    EXIT_STATUSES,
+    add_master_arguments,
+    exit_status,
+    open_telemetry,
+    refuse_ir_controller,
+    run_master,
+)
 from .cmd_rig import add_rig_arguments, rig_config
 from .plot import trajectory_png
 from .report import quantile
-
-ROOT = Path(__file__).resolve().parents[1]
+from .rigproc import RigChild
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="closed-loop run: rig and master on ptys, summary and plot")
+    p = sub.add_parser("run", help="closed-loop run: rig and master on ptys, summary and plot",
+                       epilog=EXIT_STATUSES)
     add_rig_arguments(p)
     add_master_arguments(p)
     p.add_argument("--time-limit", type=nonneg_float, default=None,
@@ -47,8 +52,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_folder(given: str | None, name: str) -> Path:
-    """--out DIR, or runs/<time>-<name> in the project; created, or a usage error."""
-    out = Path(given) if given else ROOT / "runs" / (time.strftime("%Y%m%d-%H%M%S") + f"-{name}")
+    """--out DIR (relative to where the user stands), or ./runs/<time>-<name>; created, or
+    a usage error.  Never inside the installed package."""
+    out = Path(given) if given else \
+        Path.cwd() / "runs" / (time.strftime("%Y%m%d-%H%M%S") + f"-{name}")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -57,6 +64,8 @@ def run_folder(given: str | None, name: str) -> Path:
 
 
 def main(args: argparse.Namespace) -> int:
+    """Exit status: 0 at the goal, 1 on a runtime failure, 2 on a usage error, 3 at the
+    time limit (130 when stopped by SIGINT); the summary is printed however it ends."""
     if args.can:
         from .can_cli import run_main
         return run_main(args)
@@ -70,8 +79,9 @@ def main(args: argparse.Namespace) -> int:
     tel = open_telemetry(str(tel_path))
     if not args.json:
         print(f"hil run: scenario {scenario.name}, run folder {out}", file=sys.stderr)
-    rig_args = [sys.executable, "-m", "tools.cli", "rig", "--scenario",
-                str(scenario.source), "--truth", str(out / "truth.csv"),
+    # the rig runs where the user stands: every path it gets is absolute
+    rig_args = ["--scenario", str(Path(scenario.source).resolve()),
+                "--truth", str((out / "truth.csv").resolve()),
                 "--baud", str(args.baud),
                 "--fw-latency-ms", ",".join(str(v * 1000) for v in args.fw_latency_ms),
                 "--fault-seed", str(args.fault_seed)]
@@ -79,48 +89,46 @@ def main(args: argparse.Namespace) -> int:
         rig_args += ["--seed", str(args.seed)]
     for f in args.fault:
         rig_args += ["--fault", f]
-    rig_args += ["--fault-log", args.fault_log or str(out / "faults.jsonl")]
-    rig = subprocess.Popen(rig_args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    rig_args += ["--fault-log", str(Path(args.fault_log or out / "faults.jsonl").resolve())]
+    res: Any = None
+    failure: str | None = None
+    rig = RigChild(*rig_args)
     try:
-        line = rig.stdout.readline() if rig.stdout else ""
-        if not line:
-            err = rig.stderr.read().strip() if rig.stderr else ""
-            raise MasterError(f"the rig did not start: {err.splitlines()[-1] if err else '?'}")
-        info = json.loads(line)
-        g = scenario.data["goal"]
-        x0, y0, _ = scenario.start
-        limit = args.time_limit if args.time_limit is not None else \
-            scenario.data["scenario"]["duration_s"]
-        progress = _Progress(not args.json)
-        cfg = MasterConfig(goal=(g["x_m"], g["y_m"]), start=(x0, y0), tolerance_m=g["tolerance_m"],
-                           time_limit_s=limit, avoidance=args.avoidance, min_duty=args.min_duty,
-                           give_up_s=args.give_up_s, telemetry=tel, log=progress.log,
-                           controller=args.controller)
-        try_realtime_priority()
-        try:
+        with rig:
+            g = scenario.data["goal"]
+            x0, y0, _ = scenario.start
+            limit = args.time_limit if args.time_limit is not None else \
+                scenario.data["scenario"]["duration_s"]
+            progress = _Progress(not args.json)
+            cfg = MasterConfig(goal=(g["x_m"], g["y_m"]), start=(x0, y0),
+                               tolerance_m=g["tolerance_m"], time_limit_s=limit,
+                               avoidance=args.avoidance, min_duty=args.min_duty,
+                               give_up_s=args.give_up_s, telemetry=tel, log=progress.log,
+                               controller=args.controller, baud=args.baud)
+            try_realtime_priority()
+            defer_compilation()
+            info = rig.info
             res = run_loop(lambda: run_master(cfg, info["com1"], info["com2"], info["vision"],
                                               args.baud, args.pcap))
-        finally:
-            tel.close()  # type: ignore[union-attr]
+    except MasterError as e:
+        res, failure = e.result, str(e)
     finally:
-        if rig.poll() is None:
-            rig.send_signal(signal.SIGTERM)
-        try:
-            rig.wait(10)
-        except subprocess.TimeoutExpired:
-            rig.kill()
-        rig_err = rig.stderr.read() if rig.stderr else ""
-        for s in (rig.stdout, rig.stderr):
-            if s:
-                s.close()
-    summary = summarise(out, scenario, res, rig_err)
+        tel.close()  # type: ignore[union-attr]
+    if res is not None:
+        summary = summarise(out, scenario, res)
+        if failure is not None:
+            summary["reason"] = f"error: {failure}"
+    else:
+        summary = {"scenario": scenario.name, "goal_reached": False,
+                   "reason": f"error: {failure}", "run_dir": str(out)}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if failure is not None:
+        print(f"hil run: error: {failure}", file=sys.stderr)
     if args.json:
         print(json.dumps(summary))
-    else:
+    elif res is not None:
         print_summary(summary)
-    return 0 if summary["goal_reached"] else 3
+    return exit_status(res, failure)
 
 
 class _Progress:
@@ -142,7 +150,7 @@ def _truth_at(truth: list[tuple[float, float, float, float]], t: float) -> tuple
     return best[1], best[2]
 
 
-def summarise(out: Path, scenario: Scenario, res: Any, rig_err: str) -> dict[str, Any]:
+def summarise(out: Path, scenario: Scenario, res: Any) -> dict[str, Any]:
     tel = _read_csv(out / "telemetry.csv")
     rows = _read_csv(out / "truth.csv")
     truth = [(float(r["t_monotonic"]), float(r["x_m"]), float(r["y_m"]), float(r["theta_rad"]))
@@ -205,4 +213,9 @@ def print_summary(s: dict[str, Any]) -> None:
           f"{s['timeouts']} timeouts, {s['missed_periods']} missed periods; exchange COM1 "
           f"p50 {s['exchange_ms_p50']:.2f} ms p99 {s['exchange_ms_p99']:.2f} ms, COM2 p50 "
           f"{s['com2_exchange_ms_p50']:.2f} ms p99 {s['com2_exchange_ms_p99']:.2f} ms")
+    print(f"rejected before the estimator: {s['implausible']['com1']} / "
+          f"{s['implausible']['com2']} implausible, {s['stale']['com1']} / "
+          f"{s['stale']['com2']} stale (COM1 / COM2); EKF gated {s['gated']['position']} "
+          f"positions, {s['gated']['heading']} headings; largest odometry step "
+          f"{s['max_odometry_step_m'] * 1000:.1f} mm a period")
     print(f"run folder: {s['run_dir']} (telemetry.csv, truth.csv, trajectory.png)")

@@ -15,15 +15,21 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 class RigChild:
+    """``hil rig ARGS`` in a child process of this same code, in the caller's folder (paths
+    in ARGS mean what they mean to the caller); ``info`` is its ready line, and
+    ``stderr_text`` what it said, once it has ended."""
+
     def __init__(self, *args: str) -> None:
         self.args = list(args)
         self.proc: subprocess.Popen | None = None
         self.info: dict = {}
+        self.stderr_text = ""
 
     def __enter__(self) -> RigChild:
+        path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
         self.proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "rig", *self.args],
-                                     cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True, env={**os.environ, "PYTHONPATH": path})
         line = self.proc.stdout.readline() if self.proc.stdout else ""
         if not line:
             err = self.proc.stderr.read().strip() if self.proc.stderr else ""
@@ -46,6 +52,8 @@ class RigChild:
             self.proc.wait(10)
         except subprocess.TimeoutExpired:
             self.proc.kill()
+        if self.proc.stderr:
+            self.stderr_text = self.proc.stderr.read()
         for s in (self.proc.stdout, self.proc.stderr):
             if s:
                 s.close()

@@ -6,9 +6,10 @@ writes one packet per frame (format: ``protocols.capture``, docs/capture.md), in
 time order: packets wait in a heap for ``REORDER_S`` of loop time before they are
 written, because they are cut in the order their frames complete, not in the order of
 their stamps (a command written now is stamped with its wire completion 5 T_byte
-later; a reply read late is stamped back to when its bytes were on the wire).  ``CapturingTransport`` wraps any
-transport of the master's side: bytes written are stamped with their estimated
-completion (write time + (k+1) T_byte), bytes read with their read time.
+later; a reply read late is stamped back to when its bytes were on the wire).
+``CapturingTransport`` wraps any transport of the master's side: bytes written are
+stamped with their estimated completion (write time + (k+1) T_byte), bytes read with
+their read time.
 """
 
 from __future__ import annotations
