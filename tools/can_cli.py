@@ -34,16 +34,7 @@ from protocols.link import run as run_loop
 from protocols.link.canbus import PythonCanPort
 from sim import load_scenario
 
-from .plot import trajectory_png
 from .report import quantile
-
-
-def add_can_arguments(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("CAN platform (ICD section 6)")
-    g.add_argument("--can", action="store_true", help="the sonar platform on CAN")
-    g.add_argument("--interface", default="virtual", help="python-can interface (virtual)")
-    g.add_argument("--channel", default="hil", help="python-can channel (hil)")
-    g.add_argument("--can-log", metavar="FILE", help="bus log: .log (candump) or .asc")
 
 
 def _check_log(path: str | None) -> None:
@@ -198,6 +189,7 @@ def run_main(args: argparse.Namespace) -> int:
     tx, ty, _ = sim.pose()
     cx, cy = sim.point_c()  # the goal is judged at C, as the paper defines it
     nav = res.poses[-1] if res.poses else (0, float("nan"), float("nan"), 0)
+    from .plot import trajectory_png
     trajectory_png(str(out / "trajectory.png"), scenario, [(x, y) for _, x, y, _ in truth],
                    [(x, y) for _, x, y, _ in res.poses], [],
                    [(c.x_m, c.y_m) for c in sim.collisions],

@@ -9,7 +9,6 @@ import signal
 import sys
 from typing import IO, Any
 
-from master.kernels import defer_compilation
 from master.program import Master, MasterConfig, MasterError, MasterResult
 from master.vision import NoVision, SocketVision
 from protocols.errors import ConfigError, LinkError
@@ -67,7 +66,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baud", type=positive_int, default=9600)
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     add_master_arguments(p)
-    from .can_cli import add_can_arguments
+    from .can_args import add_can_arguments
     add_can_arguments(p)
     p.add_argument("--non-adaptive", action="store_true",
                    help="with --can: the nominal line-tracking law instead of the adaptive one")
@@ -143,6 +142,7 @@ def main(args: argparse.Namespace) -> int:
                        min_duty=args.min_duty, give_up_s=args.give_up_s, telemetry=tel,
                        log=stderr_log, controller=args.controller, baud=args.baud)
     try_realtime_priority()
+    from master.kernels import defer_compilation  # numba: only for a master that runs
     defer_compilation()
     try:
         res: MasterResult | None = run(lambda: run_master(cfg, args.com1, args.com2,

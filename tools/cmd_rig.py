@@ -70,7 +70,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--accept-bad-checksum", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--duration", type=nonneg_float, default=0.0,
                    help="stop after this many seconds (default: until SIGINT/SIGTERM)")
-    from .can_cli import add_can_arguments
+    from .can_args import add_can_arguments
     add_can_arguments(p)
     p.add_argument("--remote", type=positive_int, metavar="PORT",
                    help="with --can: serve the bus over python-can-remote on this port")

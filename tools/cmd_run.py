@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from master.kernels import defer_compilation
 from master.program import MasterConfig, MasterError
 from protocols.errors import ConfigError
 from protocols.link import run as run_loop
@@ -30,7 +29,6 @@ from .cmd_master import (
     run_master,
 )
 from .cmd_rig import add_rig_arguments, rig_config
-from .plot import trajectory_png
 from .report import quantile
 from .rigproc import RigChild
 
@@ -44,7 +42,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="seconds (default: the scenario's duration_s)")
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/<time>-<scenario>)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    from .can_cli import add_can_arguments
+    from .can_args import add_can_arguments
     add_can_arguments(p)
     p.add_argument("--non-adaptive", action="store_true",
                    help="with --can: the nominal line-tracking law instead of the adaptive one")
@@ -106,6 +104,7 @@ def main(args: argparse.Namespace) -> int:
                                give_up_s=args.give_up_s, telemetry=tel, log=progress.log,
                                controller=args.controller, baud=args.baud)
             try_realtime_priority()
+            from master.kernels import defer_compilation
             defer_compilation()
             info = rig.info
             res = run_loop(lambda: run_master(cfg, info["com1"], info["com2"], info["vision"],
@@ -166,6 +165,7 @@ def summarise(out: Path, scenario: Scenario, res: Any) -> dict[str, Any]:
     exch2 = [float(r["com2_ms"]) for r in tel if r["com2_ms"]]
     odo = [(float(r["odo_x_m"]), float(r["odo_y_m"])) for r in tel]
     ekf = [(float(r["ekf_x_m"]), float(r["ekf_y_m"])) for r in tel]
+    from .plot import trajectory_png  # matplotlib: 0.3 s, not for every hil command
     trajectory_png(str(out / "trajectory.png"), scenario, [(r[1], r[2]) for r in truth_run],
                    odo, ekf, coll,
                    f"{scenario.name}: {'goal reached' if res.goal_reached else res.reason} "
