@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
-from protocols.board2 import M_PER_COUNT
+from protocols.icd import M_PER_COUNT
 from sim import Simulator
 
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from protocols import board1
+from protocols import board1, icd
 from protocols.events import ChecksumFailed, FrameReceived, FrameTimedOut
 
 from .backend import DriveBackend
@@ -39,8 +39,8 @@ class Board1Stats:
 
 
 class Board1Core:
-    def __init__(self, drive: DriveBackend, t_fw_s: float = 0.0005,
-                 watchdog_s: float = board1.WATCHDOG_S, watchdog_enabled: bool = True,
+    def __init__(self, drive: DriveBackend, t_fw_s: float = icd.FW_LATENCY_BOARD1_S,
+                 watchdog_s: float = icd.WATCHDOG_S, watchdog_enabled: bool = True,
                  accept_bad_checksum: bool = False) -> None:
         self.drive = drive
         self.t_fw = t_fw_s

@@ -16,16 +16,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from protocols import board2
+from protocols import board2, icd
+from protocols.numeric import int16
 
 from .backend import SensorBackend
 
 Output = tuple[bytes, float]
-
-
-def _int16(v: int) -> int:
-    v &= 0xFFFF
-    return v - 0x10000 if v >= 0x8000 else v
 
 
 @dataclass
@@ -35,8 +31,8 @@ class Board2Stats:
 
 
 class Board2Core:
-    def __init__(self, sensors: SensorBackend, t_fw_s: float = 0.0003,
-                 version: tuple[int, int] = board2.VERSION) -> None:
+    def __init__(self, sensors: SensorBackend, t_fw_s: float = icd.FW_LATENCY_BOARD2_S,
+                 version: tuple[int, int] = icd.BOARD2_VERSION) -> None:
         self.sensors = sensors
         self.t_fw = t_fw_s
         self.version = version
@@ -60,7 +56,7 @@ class Board2Core:
 
     def _xy(self, t: float) -> tuple[int, int, bool]:
         x, y, lost = self.sensors.position_counts(t)
-        return _int16(x - self.zero[0]), _int16(y - self.zero[1]), lost
+        return int16(x - self.zero[0]), int16(y - self.zero[1]), lost
 
     def _request(self, b: int, t: float) -> Output:
         self.stats.requests += 1

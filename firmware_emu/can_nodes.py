@@ -24,14 +24,11 @@ import math
 from dataclasses import dataclass, field
 
 from protocols import can as cdb
+from protocols import icd
+from protocols.numeric import int16
 from sim import Simulator
 
 Out = list[tuple[int, bytes]]
-
-
-def _i16(v: int) -> int:
-    v &= 0xFFFF
-    return v - 0x10000 if v >= 0x8000 else v
 
 
 @dataclass
@@ -58,7 +55,7 @@ class Node:
         self.stats = NodeStats()
         # message -> (period, next k, start): sent at start + k * period
         self._sched: dict[str, tuple[float, int, float]] = {}
-        self.add_periodic(cdb.heartbeat_name(self.name), cdb.PERIOD_S["HEARTBEAT"],
+        self.add_periodic(cdb.heartbeat_name(self.name), icd.CAN_PERIOD_S["HEARTBEAT"],
                           offset_s=0.002)
         self.sent_log: list[tuple[float, str]] = []
 
@@ -117,7 +114,7 @@ class DriveNode(Node):
 
     def __init__(self, sim: Simulator, t0: float, watchdog: bool = True) -> None:
         super().__init__(sim, t0)
-        self.add_periodic("DRIVE_FB", cdb.PERIOD_S["DRIVE_FB"])
+        self.add_periodic("DRIVE_FB", icd.CAN_PERIOD_S["DRIVE_FB"])
         self.watchdog = watchdog
         self.last_cmd_t: float | None = None
         self.watchdog_stop = False
@@ -128,13 +125,13 @@ class DriveNode(Node):
     def next_deadline(self) -> float | None:
         d = super().next_deadline()
         if self.watchdog and self.last_cmd_t is not None and not self.watchdog_stop:
-            d = min(d, self.last_cmd_t + cdb.DRIVE_WATCHDOG_S)  # type: ignore[type-var]
+            d = min(d, self.last_cmd_t + icd.DRIVE_WATCHDOG_S)  # type: ignore[type-var]
         return d
 
     def handle_timer(self, now: float) -> Out:
         if (self.watchdog and self.last_cmd_t is not None and not self.watchdog_stop
-                and now >= self.last_cmd_t + cdb.DRIVE_WATCHDOG_S):
-            t = self.last_cmd_t + cdb.DRIVE_WATCHDOG_S
+                and now >= self.last_cmd_t + icd.DRIVE_WATCHDOG_S):
+            t = self.last_cmd_t + icd.DRIVE_WATCHDOG_S
             self._at(t)
             self.sim.set_wheel_speeds(t - self.t0, 0.0, 0.0)
             self.watchdog_stop = True
@@ -156,9 +153,9 @@ class DriveNode(Node):
 
     def fields(self, msg: str, t: float) -> dict:
         if msg == "DRIVE_FB":
-            left, right = self.sim.encoder_counts(cdb.COUNTS_PER_REV)
+            left, right = self.sim.encoder_counts(icd.CAN_COUNTS_PER_REV)
             self.counter = (self.counter + 1) & 0xFF
-            return {"left_count": _i16(int(left)), "right_count": _i16(int(right)),
+            return {"left_count": int16(int(left)), "right_count": int16(int(right)),
                     "seq_echo": self.seq, "status": int(self.watchdog_stop),
                     "counter": self.counter}
         return super().fields(msg, t)
@@ -173,20 +170,20 @@ class NavNode(Node):
 
     def __init__(self, sim: Simulator, t0: float) -> None:
         super().__init__(sim, t0)
-        self.add_periodic("NAV_POSE", cdb.PERIOD_S["NAV_POSE"])
-        self.add_periodic("NAV_RATE", cdb.PERIOD_S["NAV_RATE"], offset_s=0.001)
+        self.add_periodic("NAV_POSE", icd.CAN_PERIOD_S["NAV_POSE"])
+        self.add_periodic("NAV_RATE", icd.CAN_PERIOD_S["NAV_RATE"], offset_s=0.001)
         x0, y0, th0 = sim.scenario.start
         self.x, self.y, self.theta = x0, y0, th0
         self._last_counts: tuple[int, int] | None = None
         self._last_t: float | None = None
         self.speed = 0.0
         self.counter = 0
-        self.per_count = math.pi * sim.cfg["wheel_diameter_m"] / cdb.COUNTS_PER_REV
+        self.per_count = math.pi * sim.cfg["wheel_diameter_m"] / icd.CAN_COUNTS_PER_REV
 
     def _integrate(self, t: float) -> None:
         if self._last_t is not None and t <= self._last_t:
             return
-        counts = self.sim.encoder_counts(cdb.COUNTS_PER_REV)
+        counts = self.sim.encoder_counts(icd.CAN_COUNTS_PER_REV)
         rate = self.sim.read.gyro_rad_s
         if self._last_counts is not None and self._last_t is not None:
             dt = t - self._last_t
@@ -222,8 +219,8 @@ class SonarNode(Node):
 
     def __init__(self, sim: Simulator, t0: float) -> None:
         super().__init__(sim, t0)
-        self.add_periodic("SONAR_A", cdb.PERIOD_S["SONAR_A"])
-        self.add_periodic("SONAR_B", cdb.PERIOD_S["SONAR_B"], offset_s=0.001)
+        self.add_periodic("SONAR_A", icd.CAN_PERIOD_S["SONAR_A"])
+        self.add_periodic("SONAR_B", icd.CAN_PERIOD_S["SONAR_B"], offset_s=0.001)
 
     def fields(self, msg: str, t: float) -> dict:
         if msg in ("SONAR_A", "SONAR_B"):

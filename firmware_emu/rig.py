@@ -13,6 +13,7 @@ from typing import IO
 
 import numpy as np
 
+from protocols import icd
 from protocols.capture import TO_BOARD, TO_PC104
 from protocols.link import Clock, MemoryTransport, PtyTransport, SerialTransport, memory_pair
 from protocols.link.capture import CaptureFile
@@ -34,7 +35,7 @@ class RigConfig:
     scenario: Scenario
     seed: int | None = None
     baud: int = 9600
-    fw_latency_s: tuple[float, float] = (0.0005, 0.0003)
+    fw_latency_s: tuple[float, float] = (icd.FW_LATENCY_BOARD1_S, icd.FW_LATENCY_BOARD2_S)
     faults: dict[str, PortFaults] = field(default_factory=dict)
     fault_seed: int = 0
     transport: str = "pty"  # pty | memory

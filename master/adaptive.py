@@ -29,9 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-def wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
+from protocols.numeric import wrap_pi
 
 
 @dataclass
@@ -118,15 +116,15 @@ class AdaptiveLineTracker:
         ln = self.line
         xc, yc = x + self.L * math.cos(a), y + self.L * math.sin(a)
         to_target = math.atan2(ln.yd - yc, ln.xd - xc)
-        if abs(wrap(to_target - a)) > math.pi / 2:  # target not ahead: turn on the spot
-            return 0.0, math.copysign(self.w_max * 0.5, wrap(to_target - a)), ln.z(xc, yc)
+        if abs(wrap_pi(to_target - a)) > math.pi / 2:  # target not ahead: turn on the spot
+            return 0.0, math.copysign(self.w_max * 0.5, wrap_pi(to_target - a)), ln.z(xc, yc)
         z = ln.z(xc, yc)
         f, g, s = ln.fg(a, self.v, self.L)
         if abs(g) < 1e-6:
             g = math.copysign(1e-6, g or 1.0)
         f_hat = 0.0
         if self.adaptive:
-            xi = self.xi(wrap(a - ln.direction))
+            xi = self.xi(wrap_pi(a - ln.direction))
             f_hat = float(self.theta @ xi)
             self.theta = self.theta + self.gamma * z * xi * dt
             norm = float(np.linalg.norm(self.theta))

@@ -27,11 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from protocols.numeric import wrap_pi
+
 MIN_RANGE_M, MAX_RANGE_M = 0.5, 6.0
 
 
-def wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 @dataclass
@@ -56,8 +56,8 @@ def nearest(points: np.ndarray) -> Obstacle | None:
 def literal(theta_r: float, theta_g: float, ob: Obstacle) -> float:
     """Eqs. (24)-(25) as printed, theta_obs the obstacle's world direction."""
     theta_obs = theta_r + ob.bearing_rad
-    theta_d = wrap(theta_r - theta_obs)
-    return wrap(theta_g - theta_obs) if theta_d < 0 else wrap(theta_g + theta_obs)
+    theta_d = wrap_pi(theta_r - theta_obs)
+    return wrap_pi(theta_g - theta_obs) if theta_d < 0 else wrap_pi(theta_g + theta_obs)
 
 
 class Avoidance:
@@ -98,8 +98,8 @@ class Avoidance:
             out = literal(theta_r, theta_g, ob)
         else:
             theta_obs_dir = theta_r + ob.bearing_rad
-            theta_d = wrap(theta_r - theta_obs_dir)  # (24): < 0 when the obstacle is left
+            theta_d = wrap_pi(theta_r - theta_obs_dir)  # (24): < 0 when the obstacle is left
             delta = math.asin(min(1.0, self.clear / ob.d_m))
-            out = wrap(theta_obs_dir - delta) if theta_d < 0 else wrap(theta_obs_dir + delta)
+            out = wrap_pi(theta_obs_dir - delta) if theta_d < 0 else wrap_pi(theta_obs_dir + delta)
         self._held = (t + self.hold_s, out)
         return out

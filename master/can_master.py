@@ -21,13 +21,13 @@ import math
 from dataclasses import dataclass, field
 
 from protocols import can as cdb
+from protocols import icd
 from protocols.link import Clock
 from protocols.link.canbus import CanPort
-from sim.simulator import sonar_bearings_deg
 
 from .adaptive import AdaptiveLineTracker
 
-PERIOD_S = 0.020
+PERIOD_S = icd.CAN_PERIOD_S["DRIVE_CMD"]
 
 
 @dataclass
@@ -79,7 +79,7 @@ class CanMaster:
         self.wrong_dlc = 0
         self.unknown_id = 0
         self.psi = 0.0
-        self._bearings = [math.radians(b) for b in sonar_bearings_deg()]
+        self._bearings = [math.radians(b) for b in icd.SONAR_BEARINGS_DEG]
         self._pending_sonar: float | None = None
         self.reaction_ms: list[float] = []
         self.stop = asyncio.Event()
@@ -149,10 +149,10 @@ class CanMaster:
                     self._send("HEARTBEAT_PC104", {"state": cdb.STATE_OPERATIONAL})
                 for node in ("DRIVE", "NAV", "SONAR"):
                     seen = self.heartbeat.get(node, t0)
-                    if t_k - seen > cdb.HEARTBEAT_LOST_S and node not in lost:
+                    if t_k - seen > icd.HEARTBEAT_LOST_S and node not in lost:
                         lost.append(node)
                         self.cfg.log(f"{node} node lost: no heartbeat for "
-                                     f"{cdb.HEARTBEAT_LOST_S} s; drive disabled")  # type: ignore
+                                     f"{icd.HEARTBEAT_LOST_S} s; drive disabled")  # type: ignore
                 if lost:
                     self._send("DRIVE_CMD", {"left_speed": 0, "right_speed": 0,
                                              "seq": seq & 0xFF, "enable": 0})
@@ -202,32 +202,3 @@ class CanMaster:
             rx.cancel()
         return CanResult(reached, reason, self.clock.now() - t0, poses, zs, self.wrong_dlc,
                          self.unknown_id, lost, self.reaction_ms, seq)
-
-
-def run_can_virtual(scenario, seed: int | None = None, virtual: bool = True,  # noqa: ANN001
-                    **over) -> tuple[CanResult, object]:
-    """The CAN master against the CAN rig in one process, under the virtual clock (or the
-    real one with ``virtual=False``: the same in-memory bus, real-time periods)."""
-    from firmware_emu.can_rig import CanRig, CanRigConfig
-    from protocols.link import run
-
-    g = scenario.data["goal"]
-    ln = scenario.data.get("line")
-    if ln and "line" not in over:
-        over["line"] = (*ln["from_m"], *ln["to_m"])
-
-    async def main():  # noqa: ANN202
-        rig = CanRig(CanRigConfig(scenario, seed=seed))
-        await rig.start()
-        try:
-            m = CanMaster(CanMasterConfig(target=(g["x_m"], g["y_m"]),
-                                          tolerance_m=g["tolerance_m"],
-                                          time_limit_s=scenario.data["scenario"]["duration_s"],
-                                          **over), rig.port("PC104"))
-            res = await m.run()
-            rig.sim.advance_to(res.time_s)
-            return res, rig
-        finally:
-            await rig.stop()
-
-    return run(main, virtual=virtual, start=100.0)

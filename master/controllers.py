@@ -30,8 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from protocols.errors import ConfigError
+from protocols.numeric import wrap_pi
 
-from .avoidance import Obstacle, wrap
+from .avoidance import Obstacle
 from .fuzzy import MF, ChoomuangFLC, left, right, tri
 from .fuzzy_engine import IntervalType2, Rule, Sugeno
 
@@ -187,7 +188,7 @@ class IT2PaperController(Controller):
             held = self._last[1]
             d, a, fl = held.d_m, held.bearing_rad, self.avo
         else:
-            d, a, fl = o.dgoal, wrap(o.theta - o.theta_goal), self.nav
+            d, a, fl = o.dgoal, wrap_pi(o.theta - o.theta_goal), self.nav
         d_u = min(max(d / IT2_DIST_UNIT_M, 0.0), 30.0)
         a_u = min(max(a, -3.0), 3.0)
         v, w = (float(f(np.array([d_u]), np.array([a_u]))[0]) for f in fl)
@@ -237,7 +238,7 @@ class IRNavController(Controller):
 
     def step(self, o: Observation) -> tuple[float, float]:
         d = np.array([min(o.dgoal, 2.0)])
-        a = np.array([min(max(wrap(o.theta - o.theta_goal), -math.pi), math.pi)])
+        a = np.array([min(max(wrap_pi(o.theta - o.theta_goal), -math.pi), math.pi)])
         vl, vr = (float(f(d, a)[0]) for f in self.fl)
         return vr, vl
 
@@ -327,7 +328,7 @@ class IRFlcaoController(Controller):
         groups = [float(np.min(o.ir[list(g)])) for g in IR_GROUPS]
         self.avoiding = min(groups) < 0.5
         xs = [np.array([min(self.path_distance(o), 2.0)]),
-              np.array([min(max(wrap(o.theta - o.theta_goal), -4.0), 4.0)])] + [
+              np.array([min(max(wrap_pi(o.theta - o.theta_goal), -4.0), 4.0)])] + [
             np.array([g]) for g in groups]
         vl, vr = (float(f(*xs)[0]) for f in self.fl)
         if not (math.isfinite(vl) and math.isfinite(vr)):  # no rule fired: stop, not NaN

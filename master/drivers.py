@@ -29,17 +29,17 @@ from collections.abc import Awaitable, Callable, Coroutine
 from dataclasses import dataclass, field
 from typing import Any
 
-from protocols import board1, board2
-from protocols.board2 import M_PER_COUNT, hdg_to_heading
+from protocols import board1, board2, icd
+from protocols.board2 import hdg_to_heading
 from protocols.events import ChecksumFailed, FrameReceived, FrameTimedOut, StrayBytesDiscarded
 from protocols.framing import Deframer
+from protocols.icd import LINK_DOWN_AFTER, M_PER_COUNT, REPLY_DEADLINE_S
 from protocols.link import Clock
 from protocols.link.transport import Transport
+from protocols.numeric import quantile, unwrap16
 
 from .plausibility import EncoderGate, Limits, SensorGate
 
-REPLY_DEADLINE_S = 0.020
-LINK_DOWN_AFTER = 5
 #: a reply may complete this many byte times sooner than the wire's minimum and still be
 #: taken as the answer (a UART's clock may be 2-3 % off; the master's request time is
 #: taken just before its write): one whole byte time, far above both
@@ -63,7 +63,6 @@ class PortStats:
     exchange_ms: list[float] = field(default_factory=list)
 
     def as_dict(self) -> dict:
-        from tools.report import quantile
         return {"frames": self.frames, "checksum_errors": self.checksum_errors,
                 "timeouts": self.timeouts, "stray_bytes": self.stray_bytes, "stale": self.stale,
                 "implausible": self.implausible, "rebased": self.rebased, "naks": self.naks,
@@ -218,7 +217,7 @@ class Board1Driver(_Driver):
                                                                       float]]:
         """Write ``cmd`` now; await the result for the reply (see ``_start``)."""
         return self._start(cmd.encode(), lambda r: r.seq == cmd.seq,  # type: ignore[return-value]
-                           board1.REPLY_LEN)
+                           icd.REPLY_LEN)
 
     def _take(self, rep: board1.Reply, t_req: float) -> bool:  # type: ignore[override]
         last = self.gate.last
@@ -233,8 +232,8 @@ class Board1Driver(_Driver):
                               f"distance since the last good reply is lost")
         elif last is not None:
             # ENC1 counts down when the left wheel drives the robot forward (mirrored motor)
-            self.left_counts -= board1.unwrap16(last[0], rep.enc1)
-            self.right_counts += board1.unwrap16(last[1], rep.enc2)
+            self.left_counts -= unwrap16(last[0], rep.enc1)
+            self.right_counts += unwrap16(last[1], rep.enc2)
         return True
 
     def rebase(self) -> None:
@@ -299,8 +298,8 @@ class Board2Driver(_Driver):
             if self._last is None:
                 xc, yc = rep.x, rep.y
             else:
-                xc = self.x_counts + board1.unwrap16(self._last[0], x)
-                yc = self.y_counts + board1.unwrap16(self._last[1], y)
+                xc = self.x_counts + unwrap16(self._last[0], x)
+                yc = self.y_counts + unwrap16(self._last[1], y)
             if not gate.position_ok(xc * M_PER_COUNT, yc * M_PER_COUNT, t_req):
                 return False
             xy = (x, y, xc, yc)
@@ -341,11 +340,11 @@ async def probe(com1: Board1Driver, com2: Board2Driver, tries: int = 3,
     for _ in range(tries):
         rep, _ = await com2.request(board2.REQ_VERSION)
         if rep is not None:
-            theirs, ours = f"{rep.major}.{rep.minor}", "{}.{}".format(*board2.VERSION)
-            if rep.major != board2.VERSION[0]:
+            theirs, ours = f"{rep.major}.{rep.minor}", "{}.{}".format(*icd.BOARD2_VERSION)
+            if rep.major != icd.BOARD2_VERSION[0]:
                 problems.append(f"COM2 board II speaks contract {theirs}, this master "
                                 f"{ours}: another major version, refused")
-            elif rep.minor != board2.VERSION[1] and notes is not None:
+            elif rep.minor != icd.BOARD2_VERSION[1] and notes is not None:
                 notes.append(f"COM2 board II speaks contract {theirs}, this master {ours}: "
                              f"same major version, going on")
             break

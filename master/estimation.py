@@ -24,6 +24,8 @@ import math
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+from protocols.numeric import wrap_pi
+
 from .kernels import kernels
 
 #: chi-square quantiles at 0.999: 2 degrees of freedom (position), 1 (heading)
@@ -32,8 +34,6 @@ GATE_CHI2_HDG = 10.828
 GATE_REOPEN = 25  # consecutive gated cycles (0.5 s at 20 ms) before a measurement is taken
 
 
-def wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 def f(x: np.ndarray, u: np.ndarray, b: float) -> np.ndarray:
@@ -70,7 +70,7 @@ class Odometry:
         dD = (dR + dL) / 2
         dth = (dR - dL) / self.b
         phi = th + dth / 2
-        self.x = np.array([x + dD * math.cos(phi), y + dD * math.sin(phi), wrap(th + dth)])
+        self.x = np.array([x + dD * math.cos(phi), y + dD * math.sin(phi), wrap_pi(th + dth)])
 
 
 class PaperEKF(ExtendedKalmanFilter):
@@ -107,7 +107,7 @@ class PaperEKF(ExtendedKalmanFilter):
             if self._refused("position", d2 > GATE_CHI2_POS):
                 x_m = y_m = None
         if theta_rad is not None:
-            nu = wrap(theta_rad - x[2])
+            nu = wrap_pi(theta_rad - x[2])
             if self._refused("heading", nu * nu / (P[2, 2] + R[2, 2]) > GATE_CHI2_HDG):
                 theta_rad = None
         return x_m, y_m, theta_rad
@@ -134,7 +134,7 @@ class PaperEKF(ExtendedKalmanFilter):
         self._x_pred, self.F, self.Q = self._motion(self.x, float(dR), float(dL), self.b,
                                                     self.k_wheel, self.count_var, self.Q_sys)
         self.predict()
-        self.x[2] = wrap(self.x[2])
+        self.x[2] = wrap_pi(self.x[2])
 
     def correct(self, x_m: float | None, y_m: float | None, theta_rad: float | None) -> None:
         """Update with whichever measurements are valid (None: skipped, not fed in)."""
@@ -151,7 +151,7 @@ class PaperEKF(ExtendedKalmanFilter):
         if cached is None:
             cached = self._by_rows[rows] = self._measurement_model(rows)
         self.update_rows(z, rows, cached)
-        self.x[2] = wrap(self.x[2])
+        self.x[2] = wrap_pi(self.x[2])
 
     def update_rows(self, z: np.ndarray, rows: tuple[int, ...], model: tuple) -> None:
         """filterpy's ``ExtendedKalmanFilter.update`` (the Joseph form, and the attributes
@@ -192,7 +192,7 @@ class PaperEKF(ExtendedKalmanFilter):
         def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             y = a - b
             if heading is not None:
-                y[heading] = wrap(y[heading])
+                y[heading] = wrap_pi(y[heading])
             return y
 
         return (lambda _x: H), (lambda x: H @ x), R, residual

@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from protocols.board1 import unwrap16
+from protocols.numeric import unwrap16, wrap_pi
 
 MARGIN = 1.5
 SLACK_S = 0.005
@@ -46,10 +46,6 @@ ENC_SLACK_COUNTS = 2
 HDG_SLACK_RAD = math.radians(2.0)
 POS_SLACK_M = 0.002
 REBASE_AFTER = 3
-
-
-def wrap_pi(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 @dataclass(frozen=True)

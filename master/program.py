@@ -34,12 +34,14 @@ from dataclasses import dataclass, field
 from typing import IO, TYPE_CHECKING, Any
 
 from protocols import board1, board2
-from protocols.board2 import M_PER_COUNT, hdg_to_heading
+from protocols.board2 import hdg_to_heading
 from protocols.errors import HilError, LinkError
+from protocols.icd import M_PER_COUNT, PERIOD_S
 from protocols.link import Clock
 from protocols.link.transport import Transport
+from protocols.numeric import wrap_pi
 
-from .avoidance import Avoidance, Obstacle, nearest, wrap
+from .avoidance import Avoidance, Obstacle, nearest
 from .controllers import Observation, RobotParams, make_controller
 from .drivers import Board1Driver, Board2Driver, probe
 from .plausibility import Limits
@@ -47,7 +49,6 @@ from .plausibility import Limits
 if TYPE_CHECKING:
     from .estimation import Odometry, PaperEKF
 
-PERIOD_S = 0.020
 #: each start-up step (probe, 'Z', the first 'A', the encoder base) tries this many times;
 #: a try waits at most one reply deadline (20 ms), so a step gives up within 0.4 s
 STARTUP_TRIES = 20
@@ -95,8 +96,9 @@ class MasterResult:
     compute_ms: list[float]
     cycle_ms: list[float]
     stop_sent: bool = False
-    #: the largest odometry move one accepted COM1 reply made, per 20 ms period it covers
-    #: (a reply after lost ones carries their distance too)
+    #: the largest odometry move one accepted COM1 reply made, per 20 ms of the time since
+    #: the last accepted one (a reply after lost ones, or after a stall, carries that time's
+    #: distance too)
     max_odometry_step_m: float = 0.0
     ekf_gated: dict[str, int] = field(default_factory=dict)
 
@@ -323,7 +325,6 @@ class Master:
         reached = False
         reason = "time limit"
         prev_l, prev_r = self.b1.left_counts, self.b1.right_counts
-        k_odo = -1  # the cycle of the last accepted COM1 reply
         max_step = 0.0
         while True:
             t_k = t0 + k * PERIOD_S
@@ -340,6 +341,7 @@ class Master:
             if t_k - t0 > cfg.time_limit_s:
                 break
             c0 = loop.time()
+            t_enc = self.b1.gate.t_last  # the request time of the last accepted COM1 reply
             if cfg.sequential:
                 r1, ms1 = await self._send(cmd)
                 r2, ms2 = await self.b2.request(board2.REQ_ALL)
@@ -368,10 +370,12 @@ class Master:
             if r1 is not None:
                 ox, oy = self.odo.x[0], self.odo.x[1]
                 self.odo.step(dr, dl)
-                step = math.hypot(self.odo.x[0] - ox, self.odo.x[1] - oy) / max(1, k - k_odo)
+                # per period of the time this reply covers (a stall or lost replies before
+                # it: the robot moved all that time)
+                step = math.hypot(self.odo.x[0] - ox, self.odo.x[1] - oy) * PERIOD_S / max(
+                    self.b1.gate.t_last - t_enc, PERIOD_S)
                 if step > max_step:
                     max_step = step
-                k_odo = k
                 self.ekf.predict_wheels(dr, dl)
             mx = my = mth = None
             if r2 is not None:
@@ -407,7 +411,7 @@ class Master:
                 self._seen, self._nearest = pts, nearest(pts)
             ob = self._nearest
             theta_avoid = self.avoid.theta_avoid(t_k - t0, th, theta_g, ob, dgoal)
-            theta_err = math.degrees(wrap(th - theta_avoid))
+            theta_err = math.degrees(wrap_pi(th - theta_avoid))
             obs = Observation(t_k - t0, x, y, th, cfg.goal, cfg.start, dgoal, theta_g, theta_err,
                               ob, self.ir.latest() if self.ir is not None else None)
             vr, vl_fwd = self.ctrl.step(obs)

@@ -32,14 +32,11 @@ import construct as cs
 from .checksum import frame_ok
 from .codec import FrameCodec
 from .framing import Deframer
+from .icd import COMMAND_LEN, PARTIAL_TIMEOUT_S, REPLY_LEN
+from .numeric import unwrap16  # noqa: F401 - the codec's users unwrap its counters
 
 COMMAND_SYNC = 0xA5
 REPLY_SYNC = 0x5A
-COMMAND_LEN = 5
-REPLY_LEN = 7
-PARTIAL_TIMEOUT_S = 0.005
-WATCHDOG_S = 0.100
-COUNTS_PER_REV = 200
 
 _command_body = cs.Struct(
     "_sync" / cs.Const(bytes([COMMAND_SYNC])),
@@ -149,9 +146,3 @@ def reply_deframer(gap_timeout_s: float | None = None) -> Deframer:
 
 def _decode_checked(cls):  # noqa: ANN001, ANN202
     return lambda raw: cls.decode(raw, verify=False)
-
-
-def unwrap16(prev: int, now: int) -> int:
-    """Difference of two free-running uint16 counters read as int16."""
-    d = (now - prev) & 0xFFFF
-    return d - 0x10000 if d >= 0x8000 else d

@@ -27,6 +27,7 @@ import construct as cs
 
 from .codec import FrameCodec
 from .framing import Deframer
+from .icd import M_PER_COUNT
 
 REQ_ALL = 0x41
 REQ_HEADING = 0x48
@@ -34,8 +35,6 @@ REQ_POSITION = 0x50
 REQ_ZERO = 0x5A
 REQ_VERSION = 0x56
 REQUESTS = (REQ_ALL, REQ_HEADING, REQ_POSITION, REQ_ZERO, REQ_VERSION)
-VERSION = (1, 0)
-M_PER_COUNT = 0.0254 / 400  # 0.0635 mm
 
 _stat = cs.BitStruct(
     "_reserved" / cs.Default(cs.BitsInteger(6), 0),

@@ -23,6 +23,7 @@ gives events.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -85,9 +86,11 @@ class Deframer:
         return len(data)
 
     def next_deadline(self) -> float | None:
-        """When ``handle_timer`` must be called to drop a partial frame, or None."""
+        """When ``handle_timer`` must be called to drop a partial frame, or None: the first
+        instant (float) past the gap.  A gap of exactly ``gap_timeout_s`` is no timeout, in
+        this path as in a byte's (``_byte``): both ask ``t > last + gap``."""
         if self._buf and self._gap is not None:
-            return self._last_t + self._gap
+            return math.nextafter(self._last_t + self._gap, math.inf)
         return None
 
     def handle_timer(self, now: float) -> list[Event]:
@@ -95,7 +98,7 @@ class Deframer:
         if deadline is None or now < deadline:
             return []
         out: list[Event] = []
-        self._drop_partial(out, deadline)
+        self._drop_partial(out, self._last_t + self._gap)  # type: ignore[operator]
         return out
 
     def reset(self) -> list[Event]:
@@ -158,7 +161,7 @@ class Deframer:
 
     # -- internals ---------------------------------------------------------
     def _byte(self, b: int, t: float, out: list[Event]) -> None:
-        if self._buf and self._gap is not None and t - self._last_t > self._gap:
+        if self._buf and self._gap is not None and t > self._last_t + self._gap:
             self._flush_stray(out)
             self._drop_partial(out, self._last_t + self._gap)
         buf = self._buf

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from protocols.numeric import wrap_mod
+
 
 @dataclass
 class World:
@@ -78,13 +80,13 @@ class World:
             d = float(np.hypot(vx, vy))
             if d <= r:
                 return 0.0
-            off = abs(_wrap(np.arctan2(vy, vx) - axis))
+            off = abs(float(wrap_mod(np.arctan2(vy, vx) - axis)))
             if off <= half_angle:
                 best = min(best, d - r)
                 continue
             # the circle may still reach into the cone past its edge
             if off - np.arcsin(min(1.0, r / d)) < half_angle:
-                edge = axis + np.sign(_wrap(np.arctan2(vy, vx) - axis)) * half_angle
+                edge = axis + np.sign(float(wrap_mod(np.arctan2(vy, vx) - axis))) * half_angle
                 best = min(best, _ray_circle(vx, vy, r, edge))
         for x1, y1, x2, y2 in self.segments:
             best = min(best, _cone_segment(x1 - ox, y1 - oy, x2 - ox, y2 - oy, axis, half_angle))
@@ -100,7 +102,7 @@ class World:
             vy = self.circles[:, 1][None, :] - oy[:, None]
             r = self.circles[:, 2][None, :]
             d = np.hypot(vx, vy)
-            rel = _wrap_arr(np.arctan2(vy, vx) - axis[:, None])
+            rel = wrap_mod(np.arctan2(vy, vx) - axis[:, None])
             off = np.abs(rel)
             inside = d <= r
             within = off <= half
@@ -134,7 +136,7 @@ class World:
             px = x1[..., None] + u * ex[..., None]
             py = y1[..., None] + u * ey[..., None]
             d = np.hypot(px, py)
-            ang = np.abs(_wrap_arr(np.arctan2(py, px) - axis[:, None, None]))
+            ang = np.abs(wrap_mod(np.arctan2(py, px) - axis[:, None, None]))
             ok = (ang <= half + 1e-12) | (d < 1e-12)
             best = np.minimum(best, np.where(ok, d, np.inf).min(axis=(1, 2)))
         return np.where(best <= max_range, best, np.inf)
@@ -214,14 +216,6 @@ def is_convex(poly: np.ndarray) -> bool:
     return bool(np.all(cross > 0) or np.all(cross < 0))
 
 
-def _wrap(a: float) -> float:
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
-
-
-def _wrap_arr(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
 def _ray_circle(vx: float, vy: float, r: float, angle: float) -> float:
     dx, dy = np.cos(angle), np.sin(angle)
     b = vx * dx + vy * dy
@@ -253,6 +247,6 @@ def _cone_segment(x1: float, y1: float, x2: float, y2: float, axis: float, half:
         d = float(np.hypot(px, py))
         if d < 1e-12:
             return 0.0
-        if abs(_wrap(np.arctan2(py, px) - axis)) <= half + 1e-12:
+        if abs(float(wrap_mod(np.arctan2(py, px) - axis))) <= half + 1e-12:
             best = min(best, d)
     return best

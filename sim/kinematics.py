@@ -72,9 +72,6 @@ def arcs(x0: np.ndarray, y0: np.ndarray, th0: np.ndarray, d_left: np.ndarray,
     return x, y, th
 
 
-def wrap(a: np.ndarray | float) -> np.ndarray | float:
-    """Angle wrapped to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 class StepNoise:

@@ -21,16 +21,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from protocols import icd
+from protocols.numeric import wrap_mod
+
 from .geometry import World
-from .kinematics import StepNoise, arcs, lag, running, wrap
+from .kinematics import StepNoise, arcs, lag, running
 from .scenario import Scenario
 
 IR_BEARINGS_DEG = (75.0, 45.0, 15.0, -15.0, -45.0, -75.0, 150.0, 180.0, -150.0)
 
 
-def sonar_bearings_deg() -> list[float]:
-    """ICD section 6: sonar k (1..8) at 78.75 - 22.5 (k - 1) degrees, + to the left."""
-    return [78.75 - 22.5 * (k - 1) for k in range(1, 9)]
 
 
 @dataclass(frozen=True, slots=True)
@@ -121,7 +121,7 @@ class Simulator:
         fov = math.radians(s["stereo"]["fov_deg"])  # the camera's ray bearings, once
         self._stereo_rel = np.linspace(-fov / 2, fov / 2, s["stereo"]["rays"])
         self._stereo_cos, self._stereo_sin = np.cos(self._stereo_rel), np.sin(self._stereo_rel)
-        self._sonar_b = np.radians(sonar_bearings_deg())
+        self._sonar_b = np.radians(icd.SONAR_BEARINGS_DEG)
         self._ir_b = np.radians(IR_BEARINGS_DEG)
         self._delta_phase = float(rng[10].uniform(0, 2 * np.pi))
         # state after step self.k
@@ -538,7 +538,7 @@ class Simulator:
 
     # -- outputs ---------------------------------------------------------------------
     def pose(self) -> tuple[float, float, float]:
-        return self.x, self.y, float(wrap(self.th))
+        return self.x, self.y, float(wrap_mod(self.th))
 
     def point_c(self) -> tuple[float, float]:
         """The mass centre C, ``mass_centre_offset_m`` ahead of the wheel-axis centre."""

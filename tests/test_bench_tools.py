@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from protocols import board1
+from protocols import icd
 from protocols.capture import TO_BOARD, TO_PC104, read_pcapng
 from tests.rigproc import ROOT, HilProcess, RigProcess
 
@@ -54,7 +54,8 @@ def test_the_tap_changes_no_byte_and_decodes_every_frame(tmp_path):
     replies = [ln for ln in lines if "COM1  board>PC104  reply" in ln]
     assert len(cmds) == len(read_pcapng((tmp_path / "m.pcapng").read_bytes()).frames(1, 0))
     assert all("CHK ok" in ln for ln in cmds + replies)
-    assert all(ln.rstrip().endswith(" ms") for ln in replies[1:])
+    assert all(ln.rstrip().endswith(" ms") for ln in replies[1:]), [
+        ln for ln in lines if "COM1" in ln][:12]
     assert any("COM2  board>PC104  all" in ln and "hdg=" in ln for ln in lines)
     # the live status, per port, and the final one with the same frame count as the master
     assert "COM1:" in err and "exchange p50" in err
@@ -111,7 +112,7 @@ def test_a_replay_over_ptys_makes_the_master_send_the_same_commands(tmp_path):
     assert a[(1, TO_BOARD)] == b[(1, TO_BOARD)]  # the same commands, byte for byte
     assert a == b
     assert second["cycles"] == first["cycles"] and second["ekf"] == first["ekf"]
-    n = len(a[(1, TO_BOARD)]) // board1.COMMAND_LEN
+    n = len(a[(1, TO_BOARD)]) // icd.COMMAND_LEN
     assert n > 100
 
 

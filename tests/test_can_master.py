@@ -8,10 +8,11 @@ import math
 import pytest
 
 from firmware_emu.can_rig import CanRig, CanRigConfig
-from master.can_master import CanMaster, CanMasterConfig, run_can_virtual
+from master.can_master import CanMaster, CanMasterConfig
 from protocols import can as cdb
 from protocols.link import Clock, run
 from sim import load_scenario
+from tools.harness.can_loop import run_can_virtual
 
 
 def test_obstacle_run_reaches_the_target_without_collision():

@@ -145,7 +145,8 @@ def test_an_independent_reader_python_pcapng_reads_our_file(tmp_path):
 def test_tshark_with_our_dissector_decodes_the_frames(tmp_path):
     path = tmp_path / "c.pcapng"
     _write(path, PACKETS)
-    out = subprocess.run(["tshark", "-X", f"lua_script:{ROOT / 'tools/wireshark/pc104hil.lua'}",
+    lua = ROOT / "tools" / "capture" / "wireshark" / "pc104hil.lua"
+    out = subprocess.run(["tshark", "-X", f"lua_script:{lua}",
                           "-r", str(path), "-T", "fields", "-e", "pc104hil.port", "-e",
                           "pc104hil.dir", "-e", "pc104hil.msg", "-e", "pc104hil.chk_ok",
                           "-e", "frame.packet_flags_direction"],

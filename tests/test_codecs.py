@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 from hypothesis import assume, given, settings
@@ -378,14 +379,49 @@ def test_bad_checksum_drops_only_first_byte():
     assert _frames(ev) == [good]
 
 
+@pytest.mark.parametrize("late", [-1, 0, 1])  # ulps from exactly 5 ms
+def test_the_5ms_boundary_is_the_same_on_both_paths(late):
+    """A byte that comes ``late`` ulps after 5 ms of silence: the timer's path (board I runs
+    the timer due at the byte's time first, then feeds it) and the byte's own path agree;
+    exactly 5 ms is no timeout (docs/protocol.md).  They disagreed: >= in one, > in the
+    other."""
+    from firmware_emu.board1 import Board1Core
+
+    raw = board1.Command(seq=2).encode()
+    t1 = 1.0 + 0.005
+    for _ in range(abs(late)):
+        t1 = math.nextafter(t1, math.inf if late > 0 else -math.inf)
+    kept = late <= 0
+    d = board1.command_deframer()
+    d.feed(raw[:2], [0.999, 1.0])
+    assert (d.handle_timer(t1) == []) == kept  # the timer's path
+    d = board1.command_deframer()
+    ev = d.feed(raw[:2], [0.999, 1.0]) + d.feed(raw[2:], [t1, t1 + 0.001, t1 + 0.002])
+    assert (_frames(ev) == [raw]) == kept  # the byte's path
+
+    class Drive:
+        def set_bridges(self, *a):  # noqa: ANN002, ANN202
+            pass
+
+        def wheel_counts(self, t):  # noqa: ANN001, ANN202
+            return 0, 0
+
+    core = Board1Core(Drive())
+    core.receive(raw[:2], [0.999, 1.0])
+    out = core.receive(raw[2:3], [t1]) + core.receive(raw[3:], [t1 + 0.001, t1 + 0.002])
+    assert (core.stats.timed_out == 0) == kept and bool(out) == kept
+
+
 def test_partial_frame_timeout_5ms():
     d = board1.command_deframer()
     raw = board1.Command(seq=2).encode()
     assert d.feed(raw[:3], [0.0, 0.001, 0.002]) == []
-    assert d.next_deadline() == pytest.approx(0.007)
+    assert d.next_deadline() == math.nextafter(0.002 + 0.005, math.inf)  # just past 5 ms
     assert d.handle_timer(0.0069) == []
-    ev = d.handle_timer(0.007)
+    assert d.handle_timer(0.002 + 0.005) == []  # exactly 5 ms: not a timeout
+    ev = d.handle_timer(d.next_deadline())
     assert [type(e) for e in ev] == [FrameTimedOut] and ev[0].raw == raw[:3]
+    assert ev[0].t == 0.002 + 0.005
     # a gap longer than 5 ms inside a frame also drops it when the next byte comes
     ev = d.feed(raw[:2], [1.0, 1.001]) + d.feed(raw[2:], [1.0071, 1.0072, 1.0073])
     assert FrameTimedOut in [type(e) for e in ev] and _frames(ev) == []

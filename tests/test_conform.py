@@ -11,8 +11,8 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from tools.conform import CLAUSES, junit_xml, run_suite
-from tools.rigproc import RigChild
+from tools.conform.serial import CLAUSES, junit_xml, run_suite
+from tools.harness.rigproc import RigChild
 
 from .rigproc import ROOT
 
@@ -94,7 +94,7 @@ def test_conform_cli_usage_and_report():
 def test_can_nodes_conform_to_icd_section_6_and_a_broken_watchdog_fails_only_its_clause():
     """ICD section 6 against our CAN rig on python-can's virtual bus (in this process), then
     against a rig whose drive has no watchdog: exactly ICD6.watchdog fails."""
-    from tools.conform_can import CAN_CLAUSES, InProcessRig, run_can_suite
+    from tools.conform.can import CAN_CLAUSES, InProcessRig, run_can_suite
     with InProcessRig("conform-test-ok"):
         good = run_can_suite("virtual", "conform-test-ok", simulator=True)
     assert [o.id for o in good] == [c[0] for c in CAN_CLAUSES]

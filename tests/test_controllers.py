@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from master.closedloop import run_virtual
 from master.controllers import (
     CONTROLLERS,
     TABLE_I,
@@ -23,6 +22,7 @@ from master.fuzzy import left, right
 from master.fuzzy_engine import Rule, Sugeno
 from protocols.errors import ConfigError
 from sim import load_scenario
+from tools.harness.closedloop import run_virtual
 
 
 def obs(x=0.0, y=0.0, theta=0.0, goal=(3.0, 0.0), obstacle=None, ir=None, t=0.0):

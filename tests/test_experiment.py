@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from tools.cli import main as cli_main
-from tools.experiment import Case, run_case, run_cases
-from tools.experiments import EXPERIMENTS
+from tools.experiments.papers import EXPERIMENTS
+from tools.experiments.runner import Case, run_case, run_cases
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -116,7 +116,7 @@ def test_every_report_states_a_verdict_from_results(name, tmp_path):
 
 def test_no_dask_scheduler_is_a_usage_error_and_leaves_no_empty_folder(tmp_path, capsys,
                                                                        monkeypatch):
-    import tools.experiment as ex
+    import tools.experiments.runner as ex
     from protocols.errors import ConfigError
 
     def refuse(cases, address):
@@ -138,9 +138,9 @@ def test_telemetry_rows_are_the_csv_columns():
 
     import numpy as np
 
-    from master.closedloop import run_virtual
     from sim import load_scenario
-    from tools.experiment import _telemetry
+    from tools.experiments.runner import _telemetry
+    from tools.harness.closedloop import run_virtual
 
     sc = load_scenario("default").replace(**{"scenario.duration_s": 3.0})
     buf, rows = io.StringIO(), []

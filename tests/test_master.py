@@ -17,13 +17,14 @@ from hypothesis import strategies as st
 
 from firmware_emu.rig import Rig, RigConfig
 from master.avoidance import Avoidance, Obstacle, literal, nearest
-from master.closedloop import run_virtual
-from master.estimation import PaperEKF, f, jacobians, wrap
+from master.estimation import PaperEKF, f, jacobians
 from master.fuzzy import ChoomuangFLC, RuleTable, tri
 from master.program import command_from_velocities
 from protocols.errors import ConfigError
 from protocols.link import Clock
+from protocols.numeric import wrap_pi as wrap
 from sim import load_scenario
+from tools.harness.closedloop import run_virtual
 
 from .rigproc import ROOT, RigProcess
 
@@ -320,10 +321,10 @@ def test_master_bad_input_exit_2_before_anything_moves(args, words):
 def test_board2_contract_version_checked_at_start(version, refused):
     """Same major version: the master goes on and says so (for another minor); another major
     version: refused at start with the reason, before anything moves."""
-    from master.closedloop import master_config_for
     from master.program import Master, MasterError
-    from master.vision import SimVision
     from protocols.link import run
+    from tools.harness.closedloop import master_config_for
+    from tools.harness.sensors import SimVision
 
     async def main():
         sc = load_scenario("default")

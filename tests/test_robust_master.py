@@ -11,14 +11,15 @@ import math
 import pytest
 
 from firmware_emu.faults import parse_fault_specs
-from master.closedloop import run_virtual
 from master.drivers import Board1Driver, Board2Driver, probe
 from master.estimation import GATE_REOPEN, PaperEKF
 from master.plausibility import EncoderGate, Limits, SensorGate
-from master.program import PERIOD_S, MasterConfig
-from protocols import board1, board2
+from master.program import MasterConfig
+from protocols import board1, board2, icd
+from protocols.icd import PERIOD_S
 from protocols.link import Clock, memory_pair, run
 from sim import load_scenario
+from tools.harness.closedloop import run_virtual
 
 T_BYTE = 10 / 9600
 TOP = MasterConfig(goal=(0, 0)).top_speed_m_s
@@ -62,8 +63,8 @@ def test_sensor_gate_heading_and_position():
     assert g.heading_ok(math.radians(179.0 - 25.6), 0.2)  # the robot can turn that in 0.2 s
     g.take_position(1.0, 2.0, 0.0)
     assert g.position_ok(1.015, 2.0, 0.02)
-    assert g.position_ok(1.0 + 256 * board2.M_PER_COUNT, 2.0, 0.02)  # bit 0 of X_H: 16 mm
-    assert not g.position_ok(1.0 + 512 * board2.M_PER_COUNT, 2.0, 0.02)  # bit 1: 33 mm
+    assert g.position_ok(1.0 + 256 * icd.M_PER_COUNT, 2.0, 0.02)  # bit 0 of X_H: 16 mm
+    assert not g.position_ok(1.0 + 512 * icd.M_PER_COUNT, 2.0, 0.02)  # bit 1: 33 mm
 
 
 # -- the drivers over an in-memory line, in virtual time --------------------------------------
@@ -161,9 +162,12 @@ def test_diagnosis_tells_a_noisy_line_from_the_wrong_line():
     async def main(frames: list[bytes]):
         b1, m1 = memory_pair("b1", "m1")
         b2, m2 = memory_pair("b2", "m2")
-        ScriptedBoard(b1, 5, [_reply1(0, 0, 0)] * 40)
-        ScriptedBoard(b2, 1, frames)
-        return await probe(Board1Driver(m1), Board2Driver(m2), tries=20)
+        boards = ScriptedBoard(b1, 5, [_reply1(0, 0, 0)] * 40), ScriptedBoard(b2, 1, frames)
+        try:
+            return await probe(Board1Driver(m1), Board2Driver(m2), tries=20)
+        finally:
+            for b in boards:
+                b.task.cancel()
 
     version = board2.Reply("version", major=1, minor=0).encode()
     noisy = [version[:3] + bytes([version[3] ^ 0x10])] * 19 + [

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from protocols.errors import ConfigError
+from protocols.icd import SONAR_BEARINGS_DEG
 from sim import Simulator, load_scenario, scenario_names
 from sim.batch import BatchSim
 from sim.geometry import World
 from sim.scenario import parse_scenario
-from sim.simulator import IR_BEARINGS_DEG, WheelInput, sonar_bearings_deg
+from sim.simulator import IR_BEARINGS_DEG, WheelInput
 
 
 def bare(**extra) -> dict:
@@ -190,7 +191,7 @@ def _with_obstacles(obstacles, **extra):
 def _expected_sonars(bearing_deg, dist, r):
     ang_r = math.degrees(math.asin(r / dist))
     out = set()
-    for k, b in enumerate(sonar_bearings_deg(), start=1):
+    for k, b in enumerate(SONAR_BEARINGS_DEG, start=1):
         if abs(bearing_deg - b) < 12.5 + ang_r - 0.3:
             out.add(k)
     return out
@@ -410,8 +411,8 @@ def test_the_kernels_are_loaded_before_the_first_segment_and_once(engine):
     fail: the scalar engine loads its kernels when it is made, with the argument types
     of the real calls, so a whole closed-loop run compiles nothing more."""
     from master import kernels as master_kernels
-    from master.closedloop import run_virtual
     from sim import kernel
+    from tools.harness.closedloop import run_virtual
 
     if engine != "scalar":
         pytest.skip("the kernels are the scalar engine's")

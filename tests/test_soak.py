@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tools.bench_cycle import cycles
+from tools.bench.cycle import cycles
 
 pytestmark = [pytest.mark.soak, pytest.mark.realtime, pytest.mark.timeout(900)]
 

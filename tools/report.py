@@ -7,6 +7,8 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+from protocols.numeric import quantile  # noqa: F401 - the commands' tables report them
+
 
 def table(headers: Sequence[str], rows: Sequence[Sequence[Any]], file: Any = None) -> None:
     file = file or sys.stdout
@@ -36,11 +38,3 @@ def _num(s: str) -> bool:
 
 def emit_json(obj: dict[str, Any]) -> None:
     print(json.dumps(obj, sort_keys=True))
-
-
-def quantile(values: Sequence[float], q: float) -> float:
-    if not values:
-        return float("nan")
-    s = sorted(values)
-    i = min(len(s) - 1, max(0, int(round(q * (len(s) - 1)))))
-    return s[i]

@@ -1,0 +1,1 @@
+"""Looking at the wire: the tap, and the Wireshark dissector (``wireshark/``)."""

@@ -1,0 +1,70 @@
+"""``hil``: the command line.  Each subcommand is a module adding its own subparser.
+
+Errors: a usage error or a setting that makes no sense prints one line
+``hil: error: ...`` and exits 2; a failure while running prints one line and
+exits 1.  ``--debug`` re-raises instead, with the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from protocols.errors import ConfigError, HilError, LinkError
+from tools.args import nonneg_float, point, positive_int, probability  # noqa: F401 - re-exported
+
+SUBCOMMANDS = ["tools.cli.bench", "tools.cli.rig", "tools.cli.master", "tools.cli.run",
+               "tools.cli.conform", "tools.cli.experiment", "tools.cli.tap",
+               "tools.cli.replay"]
+
+
+class UsageError(Exception):
+    pass
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line and exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(f"{self.prog}: error: {message}")
+
+
+def build_parser() -> Parser:
+    p = Parser(prog="hil", description="pc104-hil: hardware-in-the-loop rig for the PC104 robot")
+    p.add_argument("--debug", action="store_true",
+                   help="show tracebacks instead of one-line errors")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+    sub.required = True
+    for name in SUBCOMMANDS:
+        importlib.import_module(name).add_parser(sub)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    try:
+        args = build_parser().parse_args(argv)
+    except UsageError as e:
+        print(e, file=sys.stderr)
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except (ConfigError, UsageError) as e:
+        if debug:
+            raise
+        print(f"hil {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except (HilError, LinkError, OSError) as e:
+        if debug:
+            raise
+        print(f"hil {args.command}: error: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

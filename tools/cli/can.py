@@ -1,0 +1,222 @@
+"""The ``--can`` side of ``hil rig``, ``hil master`` and ``hil run`` (ICD section 6).
+
+* ``--interface virtual`` (default): python-can's in-process bus; ``hil run --can``
+  runs rig and master in one process on it.
+* ``--interface socketcan --channel can0``: real hardware (there is no vcan module
+  on the dev machine, so this path is untested here).
+* across processes: ``hil rig --can --remote PORT`` starts a python-can-remote
+  server bound to 127.0.0.1 (``--bind`` to change) and puts the nodes on it; a
+  master elsewhere joins with ``--interface remote --channel ws://HOST:PORT/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+
+from firmware_emu.can_rig import CanRig, CanRigConfig
+from master.can_master import CanMaster, CanMasterConfig
+from protocols.errors import ConfigError
+from protocols.link import run as run_loop
+from protocols.link.canbus import PythonCanPort
+from sim import load_scenario
+from tools.report import quantile
+
+
+def _check_log(path: str | None) -> None:
+    if path and not path.endswith((".log", ".asc")):
+        raise ConfigError(f"--can-log {path}: use .log (candump) or .asc (Vector ASC)")
+    if path:
+        try:
+            Path(path).open("a").close()
+        except OSError as e:
+            raise ConfigError(f"--can-log {path}: {e.strerror}") from None
+
+
+def _probe_interface(interface: str, channel: str) -> None:
+    try:
+        can.Bus(interface=interface, channel=channel).shutdown()
+    except Exception as e:  # noqa: BLE001 - any backend's refusal is a usage error
+        raise ConfigError(f"cannot open CAN {interface}:{channel}: {e}") from None
+
+
+def rig_main(args: argparse.Namespace) -> int:
+    _check_log(args.can_log)
+    scenario = load_scenario(args.scenario)
+    server = None
+    interface, channel = args.interface, args.channel
+    if args.remote:
+        server = subprocess.Popen([sys.executable, "-m", "can_remote", "-i", "virtual", "-c",
+                                   channel, "-H", args.bind, "-p", str(args.remote)],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        interface, channel = "remote", f"ws://{args.bind}:{args.remote}/"
+        for _ in range(50):
+            time.sleep(0.1)
+            with contextlib.suppress(Exception):
+                _probe_interface(interface, channel)
+                break
+        else:
+            server.kill()
+            raise ConfigError(f"python-can-remote did not start on {args.bind}:{args.remote}")
+    else:
+        _probe_interface(interface, channel)
+
+    async def serve() -> int:
+        rig = CanRig(CanRigConfig(scenario, seed=args.seed, bus=interface, channel=channel,
+                                  log=args.can_log))
+        await rig.start()
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        print(json.dumps({"can": {"interface": interface, "channel": channel},
+                          "pid": os.getpid()}), flush=True)
+        try:
+            if args.duration:
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(stop.wait(), args.duration)
+            else:
+                await stop.wait()
+        finally:
+            await rig.stop()
+        return 0
+
+    try:
+        return run_loop(serve)
+    finally:
+        if server is not None:
+            server.terminate()
+            server.wait(5)
+
+
+def master_config(goal: tuple[float, float], tolerance: float, limit: float,
+                  args: argparse.Namespace, log: Any,
+                  line: tuple[float, float, float, float] | None = None) -> CanMasterConfig:
+    return CanMasterConfig(target=goal, tolerance_m=tolerance, time_limit_s=limit,
+                           adaptive=not getattr(args, "non_adaptive", False), log=log,
+                           line=line)
+
+
+def master_main(args: argparse.Namespace) -> int:
+    _probe_interface(args.interface, args.channel)
+    if args.goal is None:
+        raise ConfigError("--goal X,Y is required")
+
+    async def main() -> Any:
+        port = PythonCanPort(can.Bus(interface=args.interface, channel=args.channel,
+                                     receive_own_messages=False), "PC104")
+        m = CanMaster(master_config(args.goal, args.tolerance, args.time_limit, args,
+                                    lambda s: print(f"hil master: {s}", file=sys.stderr)),
+                      port)
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, m.stop.set)
+        try:
+            return await m.run()
+        finally:
+            port.close()
+
+    res = run_loop(main)
+    print(json.dumps({"goal_reached": res.goal_reached, "reason": res.reason,
+                      "time_s": round(res.time_s, 3), "commands": res.commands,
+                      "wrong_dlc": res.wrong_dlc, "unknown_id": res.unknown_id,
+                      "lost_nodes": res.lost_nodes}) if args.json else
+          f"{res.reason} after {res.time_s:.1f} s ({res.commands} DRIVE_CMD frames)")
+    if res.lost_nodes:
+        return 1
+    if res.reason == "stopped":
+        return 130
+    return 0 if res.goal_reached else 3
+
+
+def run_main(args: argparse.Namespace) -> int:
+    _check_log(args.can_log)
+    scenario = load_scenario(args.scenario if args.scenario != "default"
+                             else "adaptive-obstacles")
+    if scenario.goal is None:
+        raise ConfigError(f"scenario {scenario.name} has no [goal]")
+    _probe_interface(args.interface, args.channel)
+    from tools.cli.run import run_folder
+    out = run_folder(args.out, f"can-{scenario.name}")
+    g = scenario.data["goal"]
+    limit = args.time_limit or scenario.data["scenario"]["duration_s"]
+    log = args.can_log or str(out / "bus.log")
+    if not args.json:
+        print(f"hil run --can: scenario {scenario.name} on {args.interface}:{args.channel}, "
+              f"run folder {out}", file=sys.stderr)
+
+    async def main() -> tuple[Any, Any]:
+        rig = CanRig(CanRigConfig(scenario, seed=args.seed, bus=args.interface,
+                                  channel=args.channel, log=log))
+        await rig.start()
+        try:
+            ln = scenario.data.get("line")
+            m = CanMaster(master_config((g["x_m"], g["y_m"]), g["tolerance_m"], limit, args,
+                                        lambda s: print(f"hil run: {s}", file=sys.stderr),
+                                        (*ln["from_m"], *ln["to_m"]) if ln else None),
+                          rig.port("PC104"))
+            res = await m.run()
+            rig.sim.advance_to(rig.clock.now() - rig.t0)
+            return res, rig
+        finally:
+            await rig.stop()
+
+    res, rig = run_loop(main)
+    sim = rig.sim
+    truth = sim.truth
+    with (out / "truth.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t_s", "x_m", "y_m", "theta_rad"])
+        w.writerows(truth)
+    with (out / "telemetry.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t_s", "nav_x_m", "nav_y_m", "nav_theta_rad"])
+        w.writerows(res.poses)
+    tx, ty, _ = sim.pose()
+    cx, cy = sim.point_c()  # the goal is judged at C, as the paper defines it
+    nav = res.poses[-1] if res.poses else (0, float("nan"), float("nan"), 0)
+    from tools.experiments.plot import trajectory_png
+    trajectory_png(str(out / "trajectory.png"), scenario, [(x, y) for _, x, y, _ in truth],
+                   [(x, y) for _, x, y, _ in res.poses], [],
+                   [(c.x_m, c.y_m) for c in sim.collisions],
+                   f"{scenario.name} (CAN): {res.reason} in {res.time_s:.1f} s")
+    summary = {
+        "scenario": scenario.name, "goal_reached": res.goal_reached, "reason": res.reason,
+        "collisions": len(sim.collisions), "time_s": round(res.time_s, 3),
+        "path_length_m": round(sim.path_length_m, 4),
+        "final_goal_distance_m": round(math.hypot(cx - g["x_m"], cy - g["y_m"]), 4),
+        "final_error_odometry_m": round(math.hypot(nav[1] - tx, nav[2] - ty), 4),
+        "final_error_ekf_m": None,  # the CAN master uses the navigation module's pose
+        "exchange_ms_p50": None, "exchange_ms_p99": None,  # no serial exchanges on CAN
+        "missed_periods": 0,
+        "checksum_errors": res.wrong_dlc + res.unknown_id, "timeouts": len(res.lost_nodes),
+        "reaction_ms_p50": round(quantile(res.reaction_ms, 0.5), 3) if res.reaction_ms
+        else None,
+        "line_distance_max_m": round(max((d for _, d in res.z_distance_m), default=0.0), 4),
+        "bus_log": log, "run_dir": str(out),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"scenario {scenario.name} (CAN): {res.reason} in {res.time_s:.1f} s, path "
+              f"{summary['path_length_m']:.2f} m, {summary['collisions']} collisions, "
+              f"{summary['final_goal_distance_m'] * 100:.1f} cm from the target (truth)")
+        print(f"navigation module error at the end {summary['final_error_odometry_m'] * 1000:.1f}"
+              f" mm; bad frames {summary['checksum_errors']}; SONAR to DRIVE_CMD p50 "
+              f"{summary['reaction_ms_p50']} ms; bus log {log}")
+        print(f"run folder: {out}")
+    return 0 if res.goal_reached else 3

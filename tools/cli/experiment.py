@@ -1,0 +1,107 @@
+"""``hil experiment NAME``: reproduce a paper's experiment on the emulated robot.
+
+Runs the experiment's cases for N seeds (in virtual time by default, over ptys with
+``--real-time``), spread over local worker processes or a Dask cluster, with a
+progress bar, and writes a report folder: report.md, the PNG plots and
+results.json (every run's metrics).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from protocols.errors import ConfigError
+from tools.args import positive_int
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    from tools.experiments.papers import EXPERIMENTS
+    p = sub.add_parser("experiment", help="reproduce a paper's experiment, with a report",
+                       description="Known experiments: " + ", ".join(EXPERIMENTS))
+    p.add_argument("name", nargs="?", help="experiment name (--list shows them)")
+    p.add_argument("--list", action="store_true", help="list the experiments and exit")
+    p.add_argument("--seeds", type=positive_int, default=5, help="seeds per case (default 5)")
+    p.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
+    p.add_argument("--workers", type=positive_int, default=1,
+                   help="local worker processes (default 1)")
+    p.add_argument("--dask", metavar="ADDRESS",
+                   help="run on this Dask scheduler (tcp://host:port) instead of locally")
+    p.add_argument("--real-time", action="store_true",
+                   help="run over ptys on the real clock instead of in virtual time")
+    p.add_argument("--out", metavar="DIR",
+                   help="report folder (default runs/<time>-experiment-<name>)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress")
+    p.set_defaults(func=main)
+
+
+def _known() -> str:
+    from tools.experiments.papers import EXPERIMENTS
+    return ", ".join(EXPERIMENTS)
+
+
+def write_report(exp, results: list[dict[str, Any]], out: Path, args_text: str,  # noqa: ANN001
+                 wall_s: float) -> dict[str, Any]:
+    rep = exp.report(results, out)
+    sim_s = sum(r.get("sim_s", 0.0) for r in results)
+    md = [f"# {exp.title}", "", f"Experiment `{exp.name}`, run as `hil experiment {args_text}`.",
+          "", "## The paper's claim", "", exp.claim, "", "## What we measured", "",
+          rep.markdown, "", "## Figures", ""]
+    md += [f"![{f}]({f})" for f in rep.figures]
+    md += ["", f"{len(results)} runs, {sim_s:.0f} s of robot time in {wall_s:.0f} s of wall "
+           "time. Every run's metrics: results.json."]
+    (out / "report.md").write_text("\n".join(md) + "\n")
+    (out / "results.json").write_text(json.dumps(
+        [{k: v for k, v in r.items() if k not in ("trace", "truth")} for r in results],
+        indent=1) + "\n")
+    return {"experiment": exp.name, "supported": rep.supported, "runs": len(results),
+            "failed_runs": sum(bool(r.get("error")) for r in results), "report_dir": str(out),
+            "wall_s": round(wall_s, 2), "numbers": rep.numbers}
+
+
+def main(args: argparse.Namespace) -> int:
+    from tools.experiments.papers import EXPERIMENTS
+    from tools.experiments.runner import Progress, run_cases
+    if args.list:
+        for e in EXPERIMENTS.values():
+            print(f"{e.name:18s} {e.title}")
+        return 0
+    if not args.name:
+        raise ConfigError(f"name an experiment: {_known()}")
+    exp = EXPERIMENTS.get(args.name)
+    if exp is None:
+        raise ConfigError(f"unknown experiment {args.name!r}; known: {_known()}")
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    cases = exp.cases(seeds, args.real_time)
+    from tools.cli.run import run_folder
+    out = run_folder(args.out, f"experiment-{exp.name}")
+    where = f"Dask at {args.dask}" if args.dask else f"{args.workers} worker(s)"
+    if not args.quiet:
+        print(f"hil experiment: {exp.name}: {len(cases)} runs ({len(seeds)} seeds), "
+              f"{'real time over ptys' if args.real_time else 'virtual time'}, {where}",
+              file=sys.stderr, flush=True)
+    prog = Progress(len(cases), f"hil experiment {exp.name}", enabled=not args.quiet)
+    w0 = time.perf_counter()
+    try:
+        results = run_cases(cases, workers=args.workers, dask=args.dask, progress=prog)
+    except ConfigError:
+        if out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # nothing ran (no Dask scheduler there): leave no empty report folder
+        raise
+    finally:
+        prog.close()
+    text = " ".join(sys.argv[2:]) if sys.argv[1:2] == ["experiment"] else exp.name
+    summary = write_report(exp, results, out, text, time.perf_counter() - w0)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        verdict = {True: "supported", False: "NOT supported", None: "not checked"}
+        print(f"{exp.title}: the paper's claim is {verdict[summary['supported']]} by our "
+              f"measurements ({summary['runs']} runs, {summary['failed_runs']} failed)")
+        print(f"report: {out / 'report.md'}")
+    return 1 if summary["failed_runs"] else 0

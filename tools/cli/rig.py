@@ -1,0 +1,173 @@
+"""``hil rig``: the simulator and both emulated boards on fresh ptys (or given ports)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import gc
+import json
+import os
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+from firmware_emu.faults import parse_fault_specs
+from firmware_emu.rig import Rig, RigConfig
+from protocols import icd
+from protocols.errors import ConfigError
+from protocols.link import run
+from protocols.link.clock import try_realtime_priority
+from protocols.link.rfc2217 import Rfc2217Server
+from sim import load_scenario
+from tools.args import nonneg_float, positive_int
+from tools.cli.links import check_links_dir, make_links, remove_links
+
+
+def fw_latency(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected MS or MS1,MS2, got {text!r}") from None
+    if len(vals) == 1:
+        vals = vals * 2
+    if len(vals) != 2 or not all(0 <= v < 1000 for v in vals):
+        raise argparse.ArgumentTypeError(f"expected MS or MS1,MS2 (0 to 1000 ms), got {text!r}")
+    return vals[0] / 1000, vals[1] / 1000
+
+
+def add_rig_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="default", help="shipped scenario name or TOML file")
+    p.add_argument("--seed", type=int, default=None, help="simulator seed (default: scenario's)")
+    p.add_argument("--baud", type=positive_int, default=9600, help="baud rate (default 9600)")
+    default = f"{icd.FW_LATENCY_BOARD1_S * 1000:g},{icd.FW_LATENCY_BOARD2_S * 1000:g}"
+    p.add_argument("--fw-latency-ms", type=fw_latency, default=default, metavar="MS[,MS2]",
+                   help=f"firmware turnaround, board I[,board II] (default {default})")
+    p.add_argument("--fault", action="append", default=[], metavar="comN:KEY=VALUE",
+                   help="inject a fault (repeatable): drop=P flip=P garbage=P split=P[@MS] "
+                        "delay=P[@MS] freeze=S+D hdg_invalid=S+D pos_lost=S+D")
+    p.add_argument("--fault-seed", type=int, default=0, help="seed of the fault injector")
+    p.add_argument("--fault-log", metavar="FILE", help="write every injected fault as JSON lines")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("rig", help="run the emulated boards and the world simulator")
+    add_rig_arguments(p)
+    p.add_argument("--links", metavar="DIR", help="create DIR/com1, DIR/com2, DIR/vision links")
+    p.add_argument("--truth", metavar="FILE", help="ground truth CSV (time.monotonic() s)")
+    p.add_argument("--board1-port", metavar="PORT", help="serve board I on this tty or URL")
+    p.add_argument("--board2-port", metavar="PORT", help="serve board II on this tty or URL")
+    p.add_argument("--no-vision", action="store_true", help="do not serve the vision source")
+    p.add_argument("--pcap", metavar="FILE",
+                   help="capture both ports to this pcapng file (docs/capture.md)")
+    p.add_argument("--rfc2217", type=port_number, metavar="PORT_BASE",
+                   help="also serve board I on PORT_BASE and board II on PORT_BASE+1 as "
+                        "RFC 2217 servers (rfc2217://HOST:PORT), bound to --bind")
+    # negative controls for the conformance suite: rigs that break the contract on purpose
+    p.add_argument("--no-watchdog", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--no-pacing", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--accept-bad-checksum", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--duration", type=nonneg_float, default=0.0,
+                   help="stop after this many seconds (default: until SIGINT/SIGTERM)")
+    from tools.cli.can_args import add_can_arguments
+    add_can_arguments(p)
+    p.add_argument("--remote", type=positive_int, metavar="PORT",
+                   help="with --can: serve the bus over python-can-remote on this port")
+    p.add_argument("--bind", default="127.0.0.1",
+                   help="address for --rfc2217 and --remote (default 127.0.0.1)")
+    p.set_defaults(func=main)
+
+
+def port_number(text: str) -> int:
+    try:
+        v = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a TCP port: {text!r}") from None
+    if not 0 <= v <= 65534:
+        raise argparse.ArgumentTypeError(f"a TCP port base is 0 to 65534, got {text!r}")
+    return v
+
+
+def rig_config(args: argparse.Namespace, **extra) -> RigConfig:
+    """Validate everything before anything starts (ConfigError -> exit 2)."""
+    scenario = load_scenario(args.scenario)
+    faults = parse_fault_specs(args.fault)
+    log = None
+    if getattr(args, "fault_log", None):
+        try:
+            log = open(args.fault_log, "w")  # noqa: SIM115
+        except OSError as e:
+            raise ConfigError(f"--fault-log {args.fault_log}: {e.strerror}") from None
+    return RigConfig(scenario=scenario, seed=args.seed, baud=args.baud,
+                     fw_latency_s=args.fw_latency_ms, faults=faults, fault_seed=args.fault_seed,
+                     fault_log=log, **extra)
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.can:
+        from tools.cli.can import rig_main
+        return rig_main(args)
+    if args.links:
+        check_links_dir(args.links)
+    if args.truth:
+        try:
+            Path(args.truth).open("a").close()
+        except OSError as e:
+            raise ConfigError(f"--truth {args.truth}: {e.strerror}") from None
+    cfg = rig_config(args, truth_path=args.truth, board1_port=args.board1_port,
+                     board2_port=args.board2_port, vision=not args.no_vision,
+                     watchdog=not args.no_watchdog, pacing=not args.no_pacing,
+                     accept_bad_checksum=args.accept_bad_checksum, pcap=args.pcap)
+    if args.pcap:
+        try:
+            Path(args.pcap).open("ab").close()
+        except OSError as e:
+            raise ConfigError(f"--pcap {args.pcap}: {e.strerror}") from None
+    try_realtime_priority()
+    rfc = (args.bind, args.rfc2217) if args.rfc2217 is not None else None
+    return run(lambda: serve(cfg, args.links, args.duration, rfc))
+
+
+async def serve(cfg: RigConfig, links: str | None, duration: float,
+                rfc2217: tuple[str, int] | None = None) -> int:
+    rig = Rig(cfg)
+    await rig.start()
+    gc.collect()
+    gc.freeze()  # what is loaded stays: keep it out of the collector's full passes
+    servers: list[Rfc2217Server] = []
+    made: list[Path] = []
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    try:
+        made = make_links(links, {n: rig.paths.get(n) for n in ("com1", "com2", "vision")})
+        ready: dict[str, Any] = {"com1": rig.paths["com1"], "com2": rig.paths["com2"],
+                                 "vision": rig.paths.get("vision"), "pid": os.getpid()}
+        if rfc2217 is not None:
+            host, base = rfc2217
+            for i, name in enumerate(("com1", "com2")):
+                srv = Rfc2217Server(rig.paths[name], host, base + i if base else 0, cfg.baud,
+                                    log=lambda m: print(f"hil rig: {m}", file=sys.stderr))
+                srv.start()
+                servers.append(srv)
+            ready["rfc2217"] = {n: s.url for n, s in zip(("com1", "com2"), servers, strict=True)}
+        sys.stdout.write(json.dumps(ready) + "\n")
+        sys.stdout.flush()
+        print(f"hil rig: scenario {cfg.scenario.name}, {cfg.baud} baud; COM1 {rig.paths['com1']}, "
+              f"COM2 {rig.paths['com2']}; Ctrl-C to stop", file=sys.stderr)
+        if duration > 0:
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(stop.wait(), duration)
+        else:
+            await stop.wait()
+    finally:
+        for srv in servers:
+            srv.stop()
+        await rig.stop()
+        remove_links(made)
+        if cfg.fault_log is not None:
+            cfg.fault_log.close()
+    return 0

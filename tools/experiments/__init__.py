@@ -1,0 +1,1 @@
+"""The papers' experiments: the runner, the experiments and their reports, the plots."""

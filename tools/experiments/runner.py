@@ -1,0 +1,252 @@
+"""Running experiments: cases, one run per case, spread over workers or a Dask cluster.
+
+A :class:`Case` names one closed-loop run (scenario, seed, controller or CAN law).
+:func:`run_case` runs it with the real master and the real board code: in memory
+under the virtual clock by default (deterministic for a seed), over ptys on the
+real clock with ``real_time``.  It returns a plain dict (metrics and decimated
+traces) so that it crosses process boundaries and Dask's serialisation.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from protocols.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Case:
+    label: str  # what the report calls it, e.g. "map1" or "it2-free / it2-t1"
+    scenario: str
+    seed: int
+    platform: str = "serial"  # serial | can
+    controller: str = "choomuang"  # serial: master.controllers name
+    options: tuple[tuple[str, Any], ...] = ()  # can: CanMasterConfig fields
+    sample_times: tuple[float, ...] = ()  # s after the control loop starts
+    real_time: bool = False
+    decimate: int = 5  # keep every n-th trace sample (every 100 ms at 50 Hz)
+    group: str = field(default="", compare=False)
+
+
+def _telemetry(text_or_rows: str | list[list]) -> dict[str, np.ndarray]:
+    """The numeric telemetry columns, from the master's CSV text or its rows of values
+    (empty cells and None as NaN)."""
+    rows = (list(csv.reader(io.StringIO(text_or_rows))) if isinstance(text_or_rows, str)
+            else text_or_rows)
+    head, body = rows[0], rows[1:]
+    cols = {}
+    for i, name in enumerate(head):
+        vals = [r[i] for r in body]
+        try:
+            cols[name] = np.array([float(v) if v != "" and v is not None else np.nan
+                                   for v in vals])
+        except (ValueError, TypeError):
+            continue
+    return cols
+
+
+def _interp(t: np.ndarray, v: np.ndarray, at: float) -> float:
+    ok = np.isfinite(v)
+    return float(np.interp(at, t[ok], v[ok])) if ok.any() else float("nan")
+
+
+def _path_length(xy: np.ndarray) -> float:
+    return float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
+
+
+def run_serial(case: Case) -> dict[str, Any]:
+    from sim import load_scenario
+    from tools.harness.closedloop import run_realtime, run_virtual
+
+    sc = load_scenario(case.scenario)
+    rows: list[list] = []  # the telemetry as values: no CSV text to write and parse back
+    w0 = time.perf_counter()
+    fn = run_realtime if case.real_time else run_virtual
+    lr = fn(sc, seed=case.seed, controller=case.controller, telemetry=rows)
+    wall = time.perf_counter() - w0
+    tel = _telemetry(rows)
+    t = tel["t_monotonic"]
+    t_start = float(t[0])
+    truth = np.array(lr.truth)  # sim time (s since the rig started), x, y, theta
+    truth_t = truth[:, 0] + lr.t0 - t_start  # s since the control loop started
+    from master.program import MasterConfig
+    # the commanded turn rate, in the master's own (nominal) terms; the left is mirrored
+    omega = ((tel["v_right_pct"] + tel["v_left_pct"]) / 100 * MasterConfig.top_speed_m_s
+             / MasterConfig.track_m)
+    samples = []
+    for ts in case.sample_times:
+        row = {"t": ts}
+        for axis, i in (("x", 1), ("y", 2)):
+            row[f"true_{axis}"] = float(np.interp(ts, truth_t, truth[:, i]))
+            row[f"odo_{axis}"] = _interp(t - t_start, tel[f"odo_{axis}_m"], ts)
+            row[f"ekf_{axis}"] = _interp(t - t_start, tel[f"ekf_{axis}_m"], ts)
+        samples.append(row)
+    res = lr.result
+    moving = truth_t >= 0
+    d = case.decimate
+    return {
+        "label": case.label, "scenario": case.scenario, "seed": case.seed,
+        "controller": case.controller, "platform": "serial", "real_time": case.real_time,
+        "goal_reached": res.goal_reached, "reason": res.reason,
+        "time_s": float(t[-1] - t_start) if len(t) else 0.0,
+        "sim_s": res.time_s, "wall_s": wall,
+        "path_length_m": _path_length(truth[moving, 1:3]),
+        "collisions": len(lr.collisions),
+        "smoothness_rad_s": float(np.nansum(np.abs(np.diff(omega)))),
+        "final_error_odometry_m": lr.final_error("odometry"),
+        "final_error_ekf_m": lr.final_error("ekf"),
+        "missed_periods": res.missed_periods,
+        "timeouts": res.com1["timeouts"] + res.com2["timeouts"],
+        "samples": samples,
+        "trace": {"t": (t - t_start)[::d].tolist(), "odo_x": tel["odo_x_m"][::d].tolist(),
+                  "odo_y": tel["odo_y_m"][::d].tolist(), "ekf_x": tel["ekf_x_m"][::d].tolist(),
+                  "ekf_y": tel["ekf_y_m"][::d].tolist(), "omega": omega[::d].tolist()},
+        "truth": {"t": truth_t[::d * 20].tolist(), "x": truth[::d * 20, 1].tolist(),
+                  "y": truth[::d * 20, 2].tolist()},
+    }
+
+
+def run_can(case: Case) -> dict[str, Any]:
+    from master.adaptive import Line
+    from sim import load_scenario
+    from tools.harness.can_loop import run_can_virtual
+
+    sc = load_scenario(case.scenario)
+    opts = dict(case.options)
+    w0 = time.perf_counter()
+    res, rig = run_can_virtual(sc, seed=case.seed, virtual=not case.real_time, **opts)
+    wall = time.perf_counter() - w0
+    truth = np.array(rig.sim.truth)
+    L = sc.data["robot"]["mass_centre_offset_m"]
+    x0, y0, _ = sc.start
+    g = sc.data["goal"]
+    ln = sc.data.get("line") or {"from_m": (x0, y0), "to_m": (g["x_m"], g["y_m"])}
+    line = Line.through(*ln["from_m"], *ln["to_m"])
+    cx = truth[:, 1] + L * np.cos(truth[:, 3])
+    cy = truth[:, 2] + L * np.sin(truth[:, 3])
+    dev = np.array([line.distance(a, b) for a, b in zip(cx, cy, strict=True)])
+    t = truth[:, 0]
+    late = t > t[-1] - 5.0
+    d = case.decimate * 20
+    return {
+        "label": case.label, "scenario": case.scenario, "seed": case.seed,
+        "controller": "adaptive" if opts.get("adaptive", True) else "non-adaptive",
+        "platform": "can", "real_time": case.real_time,
+        "goal_reached": res.goal_reached, "reason": res.reason, "time_s": res.time_s,
+        "sim_s": res.time_s, "wall_s": wall,
+        "path_length_m": _path_length(truth[:, 1:3]), "collisions": len(rig.sim.collisions),
+        "max_deviation_m": float(dev.max()),
+        "max_deviation_after_10s_m": float(dev[t > 10.0].max()) if (t > 10.0).any() else 0.0,
+        "late_mean_deviation_m": float(dev[late].mean()),
+        "truth": {"t": t[::d].tolist(), "x": truth[::d, 1].tolist(), "y": truth[::d, 2].tolist(),
+                  "deviation": dev[::d].tolist()},
+    }
+
+
+def run_case(case: Case) -> dict[str, Any]:
+    """One run, in this process.  Never raises for a run that fails: the report says so."""
+    try:
+        out = run_can(case) if case.platform == "can" else run_serial(case)
+        out["error"] = ""
+    except Exception as e:  # noqa: BLE001 - a failed run is a result, not a crash
+        out = {"label": case.label, "scenario": case.scenario, "seed": case.seed,
+               "controller": case.controller, "platform": case.platform,
+               "error": f"{type(e).__name__}: {e}", "goal_reached": False}
+    out["group"] = case.group
+    return out
+
+
+class Progress:
+    """A bar on a terminal (tqdm), a line per finished run otherwise (logs, CI)."""
+
+    def __init__(self, total: int, desc: str, enabled: bool = True) -> None:
+        self.total, self.done, self.desc, self.enabled = total, 0, desc, enabled
+        self.bar = None
+        self.t0 = time.perf_counter()
+        if enabled and sys.stderr.isatty():
+            from tqdm import tqdm
+            self.bar = tqdm(total=total, desc=desc, unit="run", file=sys.stderr)
+
+    def update(self, result: dict[str, Any]) -> None:
+        self.done += 1
+        if not self.enabled:
+            return
+        if self.bar is not None:
+            self.bar.update(1)
+            return
+        state = "error" if result.get("error") else (
+            "goal" if result.get("goal_reached") else "no goal")
+        print(f"{self.desc}: {self.done}/{self.total} {result['label']} seed {result['seed']}: "
+              f"{state} ({time.perf_counter() - self.t0:.0f} s)", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _local(cases: Sequence[Case], workers: int) -> Iterator[tuple[int, dict[str, Any]]]:
+    if workers <= 1:
+        for i, c in enumerate(cases):
+            yield i, run_case(c)
+        return
+    with ProcessPoolExecutor(max_workers=workers) as ex:
+        futs = {ex.submit(run_case, c): i for i, c in enumerate(cases)}
+        for f in as_completed(futs):
+            yield futs[f], f.result()
+
+
+def _dask(cases: Sequence[Case], address: str) -> Iterator[tuple[int, dict[str, Any]]]:
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError:
+        raise ConfigError("--dask needs the distributed package: "
+                          "pip install 'pc104-hil[dask]'") from None
+    try:
+        client = Client(address, timeout=10)
+    except (OSError, TimeoutError) as e:
+        raise ConfigError(f"--dask {address}: no scheduler there ({e})") from None
+    try:
+        futs = client.map(run_case, list(cases), pure=False)
+        index = {f.key: i for i, f in enumerate(futs)}
+        for f in dask_completed(futs):
+            yield index[f.key], f.result()
+    finally:
+        client.close()
+
+
+def run_cases(cases: Sequence[Case], workers: int = 1, dask: str | None = None,
+              progress: Progress | None = None) -> list[dict[str, Any]]:
+    """Every case's result, in the order of ``cases``."""
+    out: list[dict[str, Any] | None] = [None] * len(cases)
+    it = _dask(cases, dask) if dask else _local(cases, workers)
+    for i, r in it:
+        out[i] = r
+        if progress is not None:
+            progress.update(r)
+    return out  # type: ignore[return-value]
+
+
+def stats(values: Sequence[float]) -> tuple[float, float]:
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+    if not len(v):
+        return float("nan"), float("nan")
+    return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
+
+
+def fmt(mean_sd: tuple[float, float], digits: int = 3) -> str:
+    m, s = mean_sd
+    if not math.isfinite(m):
+        return "-"
+    return f"{m:.{digits}f} ± {s:.{digits}f}" if s else f"{m:.{digits}f}"
+

@@ -1,0 +1,92 @@
+"""The real master against the real boards in one process.
+
+``run_virtual``: in memory under the virtual clock (deterministic for a seed, faster
+than real time) for tests and experiments.  ``run_realtime``: the same over fresh
+ptys on the real clock, the boards' wire timing applied (experiments' --real-time).
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from firmware_emu.faults import PortFaults
+from firmware_emu.rig import Rig, RigConfig
+from master.controllers import CONTROLLERS, RobotParams
+from master.program import Master, MasterResult
+from protocols.link import SerialTransport, run
+from sim import Scenario
+from tools.harness.config import master_config_for
+from tools.harness.sensors import SimIR, SimVision
+
+
+@dataclass
+class LoopRun:
+    result: MasterResult
+    truth: list[tuple[float, float, float, float]]
+    collisions: list[Any]
+    final_truth: tuple[float, float, float]
+    t0: float
+
+    def final_error(self, which: str) -> float:
+        est = self.result.ekf if which == "ekf" else self.result.odometry
+        return math.hypot(est[0] - self.final_truth[0], est[1] - self.final_truth[1])
+
+
+def _needs_ir(master_over: dict[str, Any]) -> bool:
+    name = master_over.get("controller", "choomuang")
+    return name in CONTROLLERS and CONTROLLERS[name](RobotParams()).needs_ir
+
+
+async def _closed_loop(scenario: Scenario, seed: int | None, faults: dict[str, PortFaults],
+                       transport: str, master_over: dict[str, Any], fault_seed: int = 0
+                       ) -> LoopRun:
+    ir = _needs_ir(master_over)
+    # in memory, nobody watches a reply's bytes in between: write each one whole at its
+    # last byte's wire time (the fault injector works on whole replies before that)
+    rig = Rig(RigConfig(scenario, seed=seed, transport=transport, faults=faults, ir=ir,
+                        coalesce=transport == "memory", fault_seed=fault_seed))
+    await rig.start()
+    opened: list[SerialTransport] = []
+    try:
+        if transport == "memory":
+            com1, com2 = rig.user_ends["com1"], rig.user_ends["com2"]
+        else:
+            opened = [SerialTransport(rig.paths["com1"], rig.cfg.baud),
+                      SerialTransport(rig.paths["com2"], rig.cfg.baud)]
+            com1, com2 = opened
+        m = Master(master_config_for(scenario, **master_over), com1, com2, SimVision(rig),
+                   SimIR(rig) if ir else None)
+        res = await m.run()
+        assert rig.sim is not None
+        rig.sim.advance_to(res.t_end - rig.t0)
+        return LoopRun(res, list(rig.sim.truth), list(rig.sim.collisions), rig.sim.pose(),
+                       rig.t0)
+    finally:
+        for t in opened:
+            t.close()
+        await rig.stop()
+
+
+def run_virtual(scenario: Scenario, seed: int | None = None,
+                faults: dict[str, PortFaults] | None = None, fault_seed: int = 0,
+                **master_over: Any) -> LoopRun:
+    # a run allocates a few hundred short-lived objects a cycle: collecting the youngest
+    # generation every 700 allocations cost 2-3 % of a run; every 20,000 here, as before
+    # after the run (a pause of the wall clock costs nothing in virtual time)
+    threshold = gc.get_threshold()
+    gc.set_threshold(20_000, *threshold[1:])
+    try:
+        return run(lambda: _closed_loop(scenario, seed, faults or {}, "memory", master_over,
+                                        fault_seed), virtual=True, start=1000.0)
+    finally:
+        gc.set_threshold(*threshold)
+
+
+def run_realtime(scenario: Scenario, seed: int | None = None,
+                 faults: dict[str, PortFaults] | None = None, fault_seed: int = 0,
+                 **master_over: Any) -> LoopRun:
+    return run(lambda: _closed_loop(scenario, seed, faults or {}, "pty", master_over,
+                                    fault_seed))

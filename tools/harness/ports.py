@@ -1,0 +1,54 @@
+"""The master on ports by name: what ``hil master`` and ``hil run`` run, and the benches."""
+
+from __future__ import annotations
+
+import asyncio
+import signal
+from typing import Any
+
+from master.program import Master, MasterConfig, MasterError, MasterResult
+from master.vision import NoVision, SocketVision
+from protocols.errors import LinkError
+from protocols.link import SerialTransport
+from protocols.link.capture import CaptureFile, CapturingTransport
+
+
+async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None,
+                     baud: int, pcap: str | None = None) -> MasterResult:
+    """Open everything, then run.  A port that cannot be opened (missing, no permission)
+    is a runtime failure, MasterError (exit 1): the command was right, the machine is
+    not; nothing has moved."""
+    capture = CaptureFile(pcap) if pcap else None
+    try:
+        t1 = SerialTransport(com1, baud)
+    except LinkError as e:
+        raise MasterError(f"--com1: {e}") from None
+    try:
+        t2 = SerialTransport(com2, baud)
+    except LinkError as e:
+        t1.close()
+        raise MasterError(f"--com2: {e}") from None
+    src: Any = SocketVision(vision) if vision else NoVision()
+    try:
+        await src.start()
+    except LinkError as e:
+        t1.close()
+        t2.close()
+        raise MasterError(f"--vision: {e}") from None
+    if capture is not None:
+        t1 = CapturingTransport(t1, capture, "com1", baud)
+        t2 = CapturingTransport(t2, capture, "com2", baud)
+    m = Master(cfg, t1, t2, src)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, m.stop_requested.set)
+    try:
+        return await m.run()
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+        await src.close()
+        t1.close()
+        t2.close()
+        if capture is not None:
+            capture.close()

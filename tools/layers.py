@@ -1,0 +1,117 @@
+"""Who imports whom, from the source (``ast``, nothing is imported): the layers' picture
+in docs/architecture.md and the rules tests/test_layers.py holds.
+
+    python -m tools.layers            # a Mermaid diagram of the package imports
+    python -m tools.layers --edges    # one line per module import: FROM -> TO
+
+The layers, bottom to top: ``protocols`` < ``sim`` < ``firmware_emu`` < ``master`` <
+``tools``; ``master`` (the PC104 program) knows only the wire, so it imports neither
+``sim`` nor ``firmware_emu``.  Inside ``tools``: ``tools.report`` and ``tools.args`` <
+``tools.harness`` < ``tools.capture``, ``tools.conform``, ``tools.experiments`` <
+``tools.bench`` (it measures the others) < ``tools.cli``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+from collections.abc import Iterator
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("protocols", "sim", "firmware_emu", "master", "tools")
+LAYER = {"protocols": 0, "sim": 1, "firmware_emu": 2, "master": 3, "tools": 4}
+#: the PC104 program knows only the wire
+FORBIDDEN = {"master": {"sim", "firmware_emu"}}
+TOOLS_LAYER = {"report": 0, "args": 0, "layers": 0, "harness": 1, "capture": 2, "conform": 2,
+               "experiments": 2, "bench": 3, "cli": 4}
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def imports(path: Path) -> Iterator[tuple[int, str]]:
+    """(line, module) for every import in the file, function-level ones included, with
+    relative imports resolved."""
+    mod = module_name(path)
+    package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield node.lineno, a.name
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+                if not node.module:  # from . import x: x is a module of the package
+                    for a in node.names:
+                        yield node.lineno, f"{target}.{a.name}"
+                    continue
+                yield node.lineno, target
+            elif node.module:
+                yield node.lineno, node.module
+
+
+def edges() -> Iterator[tuple[str, int, str, str]]:
+    """(file, line, importer module, imported module) for imports between our packages."""
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            src = module_name(path)
+            for line, tgt in imports(path):
+                if tgt.split(".")[0] in PACKAGES:
+                    yield str(path.relative_to(ROOT)), line, src, tgt
+
+
+def unit(mod: str) -> str:
+    """The box a module belongs to in the picture: a top package, or tools' sub-package."""
+    parts = mod.split(".")
+    if parts[0] == "tools" and len(parts) > 1:
+        return f"tools.{parts[1]}"
+    if parts[0] == "protocols" and len(parts) > 1 and parts[1] in ("link", "can"):
+        return f"protocols.{parts[1]}"
+    return parts[0]
+
+
+def violations() -> list[str]:
+    """Every import that runs up a layer, one line each (empty: the layers hold)."""
+    out = []
+    for path, line, src, tgt in edges():
+        a, b = src.split(".")[0], tgt.split(".")[0]
+        if LAYER[b] > LAYER[a] or b in FORBIDDEN.get(a, ()):
+            out.append(f"{path}:{line}: {src} imports {tgt} ({a} is below {b})")
+        elif a == b == "tools":
+            sa, sb = (m.split(".")[1] if "." in m else "" for m in (src, tgt))
+            if sa and sb and sa != sb and TOOLS_LAYER.get(sb, 9) >= TOOLS_LAYER.get(sa, 9):
+                out.append(f"{path}:{line}: {src} imports {tgt} (tools.{sa} is not above "
+                           f"tools.{sb})")
+    return out
+
+
+def mermaid() -> str:
+    pairs = sorted({(unit(s), unit(t)) for _, _, s, t in edges() if unit(s) != unit(t)})
+    lines = ["graph BT"]
+    lines += [f"    {a.replace('.', '_')}[{a}] --> {b.replace('.', '_')}[{b}]" for a, b in pairs]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(prog="python -m tools.layers", description=__doc__.split(
+        "\n\n")[0])
+    p.add_argument("--edges", action="store_true", help="one line per module import")
+    args = p.parse_args()
+    if args.edges:
+        for path, line, src, tgt in edges():
+            print(f"{path}:{line}: {src} -> {tgt}")
+    else:
+        print(mermaid())
+    for v in violations():
+        print(f"layer violation: {v}")
+
+
+if __name__ == "__main__":
+    main()
