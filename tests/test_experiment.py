@@ -54,6 +54,7 @@ def test_dask_cluster_on_loopback_runs_the_same_cases():
     assert [_strip(r) for r in got] == [_strip(r) for r in run_cases(cases)]
 
 
+@pytest.mark.realtime
 def test_real_time_over_ptys_matches_virtual_time(tmp_path):
     """--real-time runs the same case over ptys on the real clock: the same goal, a path
     within a few percent (real time is not bit-identical: the host's timing differs)."""
