@@ -61,6 +61,9 @@ class RobotParams:
 class Controller:
     name = ""
     needs_ir = False
+    #: steered around obstacles by the master's avoidance (eqs. 24-26, through
+    #: theta_error), or by its own (then ``avoiding`` says when)
+    steered_by_master_avoidance = False
     avoiding = False
 
     def step(self, o: Observation) -> tuple[float, float]:  # (right %, left %), robot-forward
@@ -108,6 +111,7 @@ def centroids(names: list[str], lo: float, hi: float) -> dict[str, float]:
 # -- Choomuang -----------------------------------------------------------------------
 class ChoomuangController(Controller):
     name = "choomuang"
+    steered_by_master_avoidance = True
 
     def __init__(self, robot: RobotParams) -> None:
         self.flc = ChoomuangFLC()

@@ -31,7 +31,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import IO, TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any, NamedTuple
 
 from protocols import board1, board2
 from protocols.board2 import hdg_to_heading
@@ -103,12 +103,72 @@ class MasterResult:
     ekf_gated: dict[str, int] = field(default_factory=dict)
 
 
-TELEMETRY_COLUMNS = [
-    "t_monotonic", "cycle", "odo_x_m", "odo_y_m", "odo_theta_rad", "ekf_x_m", "ekf_y_m",
-    "ekf_theta_rad", "meas_x_m", "meas_y_m", "meas_theta_rad", "goal_dist_m",
-    "theta_error_deg", "v_right_pct", "v_left_pct", "seq", "dir1", "dir2", "brake", "pwm1",
-    "pwm2", "com1_ms", "com2_ms", "com1_ok", "com2_ok", "wdt", "cerr", "hdg_invalid",
-    "pos_lost", "link_down", "avoiding", "obstacle_d_m", "obstacle_bearing_deg", "compute_ms"]
+
+
+class TelemetryRow(NamedTuple):
+    """One control cycle, as ``telemetry.csv`` has it (``TELEMETRY_COLUMNS``, in order)."""
+
+    t_monotonic: float
+    cycle: int
+    odo_x_m: float
+    odo_y_m: float
+    odo_theta_rad: float
+    ekf_x_m: float
+    ekf_y_m: float
+    ekf_theta_rad: float
+    meas_x_m: float | None  # what the EKF was given: None where flagged, lost or gated
+    meas_y_m: float | None
+    meas_theta_rad: float | None
+    goal_dist_m: float
+    theta_error_deg: float
+    v_right_pct: float
+    v_left_pct: float  # in motor terms: the left motor is mounted mirrored
+    seq: int  # of the command this cycle computed (it goes out next cycle)
+    dir1: int
+    dir2: int
+    brake: int
+    pwm1: int
+    pwm2: int
+    com1_ms: float  # NaN: no reply this cycle
+    com2_ms: float
+    com1_ok: int
+    com2_ok: int
+    wdt: int | None
+    cerr: int | None
+    hdg_invalid: int | None
+    pos_lost: int | None
+    link_down: int
+    avoiding: int
+    obstacle_d_m: float | None
+    obstacle_bearing_deg: float | None
+    compute_ms: float
+
+
+@dataclass(slots=True)
+class _Cycle:
+    """What one control cycle saw and decided, step by step."""
+
+    k: int
+    t_k: float
+    cmd: board1.Command  # sent this cycle
+    r1: board1.Reply | None
+    ms1: float
+    r2: board2.Reply | None
+    ms2: float
+    t_enc: float  # request time of the COM1 reply accepted before this cycle's
+    mx: float | None = None
+    my: float | None = None
+    mth: float | None = None
+    dgoal: float = math.nan
+    theta_err: float = math.nan
+    vr: float = 0.0
+    vl: float = 0.0
+    ob: Obstacle | None = None
+    next_cmd: board1.Command | None = None
+    compute_ms: float = 0.0
+
+
+TELEMETRY_COLUMNS = list(TelemetryRow._fields)
 
 
 def duty_for(v_pct: float, min_duty: float) -> int:
@@ -312,20 +372,17 @@ class Master:
         return result
 
     async def _loop(self) -> MasterResult:
-        cfg = self.cfg
+        """Every period: ``_exchange`` (both ports at once), ``_estimate`` (odometry, the
+        EKF), ``_links`` (down, back, give up), ``_control`` (avoidance, the controller, the
+        next command), ``_telemetry`` (one row)."""
         assert self.odo is not None and self.ekf is not None
-        loop = asyncio.get_running_loop()
         cmd = board1.Command.stop(self._peek_seq())
-        t0 = self.clock.now()
-        k = 0
-        missed = 0
-        compute_ms: list[float] = self._compute_ms
-        cycle_ms: list[float] = self._cycle_ms
-        down_since: dict[str, float] = {}
-        reached = False
-        reason = "time limit"
-        prev_l, prev_r = self.b1.left_counts, self.b1.right_counts
-        max_step = 0.0
+        self._t0 = t0 = self.clock.now()
+        k = missed = 0
+        self._down_since: dict[str, float] = {}
+        self._prev_counts = (self.b1.left_counts, self.b1.right_counts)
+        self._max_step = 0.0
+        reached, reason = False, "time limit"
         while True:
             t_k = t0 + k * PERIOD_S
             now = self.clock.now()
@@ -338,98 +395,125 @@ class Master:
             if self.stop_requested.is_set():
                 reason = "stopped"
                 break
-            if t_k - t0 > cfg.time_limit_s:
+            if t_k - t0 > self.cfg.time_limit_s:
                 break
-            c0 = loop.time()
-            t_enc = self.b1.gate.t_last  # the request time of the last accepted COM1 reply
-            if cfg.sequential:
-                r1, ms1 = await self._send(cmd)
-                r2, ms2 = await self.b2.request(board2.REQ_ALL)
-            else:
-                # both requests on the wire now, then both replies: no task for either
-                p1 = self._send(cmd)
-                try:
-                    p2 = self.b2.start(board2.REQ_ALL)
-                except BaseException:
-                    p1.close()
-                    raise
-                try:
-                    r1, ms1 = await p1
-                    r2, ms2 = await p2
-                finally:
-                    p2.close()  # not awaited if p1 raised; a no-op once finished
-            cycle_ms.append((loop.time() - c0) * 1000)
-            self.stop_sent = r1 is not None and cmd.pwm1 == 0 and cmd.pwm2 == 0
+            c = await self._exchange(k, t_k, cmd)
             w0 = time.perf_counter()
-            if self.b1.notes or self.b2.notes:
-                self._drain_notes()
-            # -- estimation
-            dl = (self.b1.left_counts - prev_l) * self.count_m
-            dr = (self.b1.right_counts - prev_r) * self.count_m
-            prev_l, prev_r = self.b1.left_counts, self.b1.right_counts
-            if r1 is not None:
-                ox, oy = self.odo.x[0], self.odo.x[1]
-                self.odo.step(dr, dl)
-                # per period of the time this reply covers (a stall or lost replies before
-                # it: the robot moved all that time)
-                step = math.hypot(self.odo.x[0] - ox, self.odo.x[1] - oy) * PERIOD_S / max(
-                    self.b1.gate.t_last - t_enc, PERIOD_S)
-                if step > max_step:
-                    max_step = step
-                self.ekf.predict_wheels(dr, dl)
-            mx = my = mth = None
-            if r2 is not None:
-                if r2.pos_lost:
-                    self._pos_lost_seen = True
-                else:
-                    mx, my = self._position()
-                if not r2.hdg_invalid:
-                    mth = hdg_to_heading(r2.hdg)  # type: ignore[arg-type]
-                mx, my, mth = self.ekf.gate(mx, my, mth)
-                self.ekf.correct(mx, my, mth)
-            # -- links
-            for drv in (self.b1, self.b2):
-                if drv.stats.link_down:
-                    if drv.name not in down_since:
-                        down_since[drv.name] = t_k
-                        self.log(f"{drv.name} link down ({drv.stats.consecutive_timeouts} "
-                                 f"consecutive timeouts); sending stop frames, still trying")
-                    elif t_k - down_since[drv.name] > cfg.give_up_s:
-                        raise MasterError(f"{drv.name} ({drv.tr.name}) link down for "
-                                          f"{cfg.give_up_s:.1f} s: no reply; giving up")
-                elif drv.name in down_since:
-                    self.log(f"{drv.name} link back after "
-                             f"{t_k - down_since.pop(drv.name):.2f} s")
+            self._estimate(c)
+            self._links(c)
             if reached:  # the stop frame of the cycle before went out this cycle
                 break
-            # -- control
-            x, y, th = self.ekf.x.tolist()
-            dgoal = math.hypot(cfg.goal[0] - x, cfg.goal[1] - y)
-            theta_g = math.atan2(cfg.goal[1] - y, cfg.goal[0] - x)
-            pts = self.vision.latest()
-            if pts is not self._seen:  # a new frame (the sources hand the same one again)
-                self._seen, self._nearest = pts, nearest(pts)
-            ob = self._nearest
-            theta_avoid = self.avoid.theta_avoid(t_k - t0, th, theta_g, ob, dgoal)
-            theta_err = math.degrees(wrap_pi(th - theta_avoid))
-            obs = Observation(t_k - t0, x, y, th, cfg.goal, cfg.start, dgoal, theta_g, theta_err,
-                              ob, self.ir.latest() if self.ir is not None else None)
-            vr, vl_fwd = self.ctrl.step(obs)
-            vr, vl = float(vr), -float(vl_fwd)  # the left motor is mirrored
-            if dgoal <= cfg.tolerance_m:
-                reached, reason = True, "goal reached"
-            if reached or down_since:
-                cmd = board1.Command.stop(self._peek_seq())
-            else:
-                cmd = command_from_velocities(self._peek_seq(), vr, vl, cfg.min_duty)
-            cms = (time.perf_counter() - w0) * 1000
-            compute_ms.append(cms)
+            cmd, reached = self._control(c)
+            c.next_cmd = cmd
+            if reached:
+                reason = "goal reached"
+            c.compute_ms = (time.perf_counter() - w0) * 1000
+            self._compute_ms.append(c.compute_ms)
             if self._writer is not None or self._rows is not None:
-                self._row(t_k, k, mx, my, mth, dgoal, theta_err, vr, vl, cmd, ms1, ms2, r1, r2,
-                          bool(down_since), ob, cms)
+                self._telemetry(c)
             k += 1
-            self._progress = (k, missed, max_step)
+            self._progress = (k, missed, self._max_step)
         return self._result(reached, reason)
+
+    async def _exchange(self, k: int, t_k: float, cmd: board1.Command) -> _Cycle:
+        """The command on COM1 and 'A' on COM2, both on the wire at once, then both replies
+        (no task for either; a reply read while the other port was awaited counts by its
+        read time)."""
+        loop = asyncio.get_running_loop()
+        c0 = loop.time()
+        t_enc = self.b1.gate.t_last  # the request time of the last accepted COM1 reply
+        if self.cfg.sequential:
+            r1, ms1 = await self._send(cmd)
+            r2, ms2 = await self.b2.request(board2.REQ_ALL)
+        else:
+            p1 = self._send(cmd)
+            try:
+                p2 = self.b2.start(board2.REQ_ALL)
+            except BaseException:
+                p1.close()
+                raise
+            try:
+                r1, ms1 = await p1
+                r2, ms2 = await p2
+            finally:
+                p2.close()  # not awaited if p1 raised; a no-op once finished
+        self._cycle_ms.append((loop.time() - c0) * 1000)
+        self.stop_sent = r1 is not None and cmd.pwm1 == 0 and cmd.pwm2 == 0
+        if self.b1.notes or self.b2.notes:
+            self._drain_notes()
+        return _Cycle(k, t_k, cmd, r1, ms1, r2, ms2, t_enc)
+
+    def _estimate(self, c: _Cycle) -> None:
+        """Odometry and the EKF's prediction from the wheel increments (a lost reply loses
+        no distance: the counters carry it), then its correction with the measurements
+        that are valid and pass its gate."""
+        odo, ekf = self.odo, self.ekf
+        assert odo is not None and ekf is not None
+        pl, pr = self._prev_counts
+        dl = (self.b1.left_counts - pl) * self.count_m
+        dr = (self.b1.right_counts - pr) * self.count_m
+        self._prev_counts = (self.b1.left_counts, self.b1.right_counts)
+        if c.r1 is not None:
+            ox, oy = odo.x[0], odo.x[1]
+            odo.step(dr, dl)
+            # per period of the time this reply covers (a stall or lost replies before it:
+            # the robot moved all that time)
+            step = math.hypot(odo.x[0] - ox, odo.x[1] - oy) * PERIOD_S / max(
+                self.b1.gate.t_last - c.t_enc, PERIOD_S)
+            if step > self._max_step:
+                self._max_step = step
+            ekf.predict_wheels(dr, dl)
+        r2 = c.r2
+        if r2 is not None:
+            mx = my = mth = None
+            if r2.pos_lost:
+                self._pos_lost_seen = True
+            else:
+                mx, my = self._position()
+            if not r2.hdg_invalid:
+                mth = hdg_to_heading(r2.hdg)  # type: ignore[arg-type]
+            c.mx, c.my, c.mth = ekf.gate(mx, my, mth)
+            ekf.correct(c.mx, c.my, c.mth)
+
+    def _links(self, c: _Cycle) -> None:
+        """A port down (5 consecutive timeouts) is said once and stops the robot; one down
+        for ``give_up_s`` ends the run (MasterError)."""
+        down = self._down_since
+        for drv in (self.b1, self.b2):
+            if drv.stats.link_down:
+                if drv.name not in down:
+                    down[drv.name] = c.t_k
+                    self.log(f"{drv.name} link down ({drv.stats.consecutive_timeouts} "
+                             f"consecutive timeouts); sending stop frames, still trying")
+                elif c.t_k - down[drv.name] > self.cfg.give_up_s:
+                    raise MasterError(f"{drv.name} ({drv.tr.name}) link down for "
+                                      f"{self.cfg.give_up_s:.1f} s: no reply; giving up")
+            elif drv.name in down:
+                self.log(f"{drv.name} link back after {c.t_k - down.pop(drv.name):.2f} s")
+
+    def _control(self, c: _Cycle) -> tuple[board1.Command, bool]:
+        """Avoidance (eqs. 24-26) and the controller: the next command, and whether the goal
+        is reached (then it is a stop frame, as it is while a link is down)."""
+        cfg, ekf = self.cfg, self.ekf
+        assert ekf is not None
+        x, y, th = ekf.x.tolist()
+        c.dgoal = dgoal = math.hypot(cfg.goal[0] - x, cfg.goal[1] - y)
+        theta_g = math.atan2(cfg.goal[1] - y, cfg.goal[0] - x)
+        pts = self.vision.latest()
+        if pts is not self._seen:  # a new frame (the sources hand the same one again)
+            self._seen, self._nearest = pts, nearest(pts)
+        c.ob = ob = self._nearest
+        t = c.t_k - self._t0
+        theta_avoid = self.avoid.theta_avoid(t, th, theta_g, ob, dgoal)
+        c.theta_err = math.degrees(wrap_pi(th - theta_avoid))
+        obs = Observation(t, x, y, th, cfg.goal, cfg.start, dgoal, theta_g, c.theta_err, ob,
+                          self.ir.latest() if self.ir is not None else None)
+        vr, vl_fwd = self.ctrl.step(obs)
+        c.vr, c.vl = float(vr), -float(vl_fwd)  # the left motor is mirrored
+        reached = dgoal <= cfg.tolerance_m
+        if reached or self._down_since:
+            return board1.Command.stop(self._peek_seq()), reached
+        return command_from_velocities(self._peek_seq(), c.vr, c.vl, cfg.min_duty), reached
 
     def _failed(self, reason: str) -> MasterResult:
         r = self._result(False, f"error: {reason}")
@@ -447,20 +531,22 @@ class Master:
                             max_odometry_step_m=max_step,
                             ekf_gated=dict(self.ekf.gated) if self.ekf is not None else {})
 
-    def _row(self, t, k, mx, my, mth, dgoal, terr, vr, vl, cmd, ms1, ms2, r1, r2, down, ob,
-             cms) -> None:  # noqa: ANN001
+    def _telemetry(self, c: _Cycle) -> None:
+        """One row: the cycle's estimates, measurements, command and link state."""
         o, e = self.odo.x.tolist(), self.ekf.x.tolist()  # type: ignore[union-attr]
-        row = [t, k, *o, *e, mx, my, mth, dgoal, terr, vr, vl, cmd.seq,
-               cmd.dir1, cmd.dir2, cmd.brake, cmd.pwm1, cmd.pwm2, ms1, ms2,
-               int(r1 is not None), int(r2 is not None), r1.wdt if r1 else None,
-               r1.cerr if r1 else None, r2.hdg_invalid if r2 else None,
-               r2.pos_lost if r2 else None,
-               int(down), int(self.avoid.active if self.ctrl.name == "choomuang" else
-                              self.ctrl.avoiding), ob.d_m if ob else None,
-               math.degrees(ob.bearing_rad) if ob else None, cms]
+        r1, r2, cmd, ob = c.r1, c.r2, c.next_cmd, c.ob
+        avoiding = self.avoid.active if self.ctrl.steered_by_master_avoidance else \
+            self.ctrl.avoiding
+        row = TelemetryRow(
+            c.t_k, c.k, *o, *e, c.mx, c.my, c.mth, c.dgoal, c.theta_err, c.vr, c.vl, cmd.seq,
+            cmd.dir1, cmd.dir2, cmd.brake, cmd.pwm1, cmd.pwm2, c.ms1, c.ms2,
+            int(r1 is not None), int(r2 is not None), r1.wdt if r1 else None,
+            r1.cerr if r1 else None, r2.hdg_invalid if r2 else None,
+            r2.pos_lost if r2 else None, int(bool(self._down_since)), int(avoiding),
+            ob.d_m if ob else None, math.degrees(ob.bearing_rad) if ob else None, c.compute_ms)
         if self._rows is not None:
             self._rows.append(row)
             return
         f = _cell
-        self._writer.writerow([f"{t:.6f}", *[f(v) for v in row[1:-1]],  # type: ignore[union-attr]
-                               f"{cms:.4f}"])
+        self._writer.writerow([f"{c.t_k:.6f}", *[f(v) for v in row[1:-1]],  # type: ignore[union-attr]
+                               f"{c.compute_ms:.4f}"])
