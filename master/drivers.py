@@ -129,8 +129,11 @@ class _Driver:
     def _flush_input(self) -> None:
         """Anything that arrived between exchanges is late or stray, a partial frame
         included: the answer to the next request cannot have begun before it."""
+        chunks = self.tr.read_nowait()
+        if not chunks and not self.deframer.holding:
+            return  # the usual case
         events: list = []
-        for data, t in self.tr.read_nowait():
+        for data, t in chunks:
             events += self.deframer.feed(data, t)
         events += self.deframer.reset()
         for e in events:
@@ -138,7 +141,7 @@ class _Driver:
                 self.stats.stray_bytes += len(e.raw)
         self.stats.stale += len(self._count(events))
 
-    def _start(self, request: bytes, accept, reply_len: int  # noqa: ANN001
+    def _start(self, request: bytes, accept, min_s: float  # noqa: ANN001
                ) -> Coroutine[Any, Any, tuple[object | None, float]]:
         """Write ``request`` now; the returned coroutine waits for the reply: the first
         frame that answers it and the exchange time (ms), or (None, nan).  The master
@@ -146,7 +149,7 @@ class _Driver:
         reply read while the other port was awaited is judged by its read time."""
         self._flush_input()
         t_req = asyncio.get_running_loop().time()
-        self._min_s = self.min_exchange_s(len(request), reply_len)
+        self._min_s = min_s  # min_exchange_s for this request and its reply
         self.tr.write(request)
         return self._reply(t_req, accept)
 
@@ -207,6 +210,7 @@ class Board1Driver(_Driver):
                  baud: int = 9600, limits: Limits | None = None) -> None:
         super().__init__("COM1", transport, board1.reply_deframer(), deadline_s, baud, limits)
         self.gate = EncoderGate(self.limits)
+        self._min_reply_s = self.min_exchange_s(icd.COMMAND_LEN, icd.REPLY_LEN)
         self.left_counts = 0  # cumulative, robot-forward positive
         self.right_counts = 0
 
@@ -217,7 +221,7 @@ class Board1Driver(_Driver):
                                                                       float]]:
         """Write ``cmd`` now; await the result for the reply (see ``_start``)."""
         return self._start(cmd.encode(), lambda r: r.seq == cmd.seq,  # type: ignore[return-value]
-                           icd.REPLY_LEN)
+                           self._min_reply_s)
 
     def _take(self, rep: board1.Reply, t_req: float) -> bool:  # type: ignore[override]
         last = self.gate.last
@@ -249,8 +253,11 @@ class Board2Driver(_Driver):
         self._request = {r: bytes([r]) for r in self.KINDS}
         self._last: tuple[int, int] | None = None  # raw X, Y of the last accepted reply
         self.gate = SensorGate(self.limits)
+        self._min_reply_s = {r: self.min_exchange_s(1, board2.CODECS[h].length)
+                             for r, h in board2.REPLY_HEADER_FOR.items()}
         self.x_counts = 0
         self.y_counts = 0
+        self.heading: float | None = None  # of the last accepted reply (None: HDG_INVALID)
 
     async def request(self, req: int) -> tuple[board2.Reply | None, float]:
         return await self.start(req)
@@ -268,7 +275,7 @@ class Board2Driver(_Driver):
 
             self._accept[req] = accept
         return self._start(self._request[req], accept,  # type: ignore[return-value]
-                           board2.CODECS[board2.REPLY_HEADER_FOR[req]].length)
+                           self._min_reply_s[req])
 
     def forget(self) -> None:
         """Forget the references (start-up, after two replies disagreed): the next reply
@@ -305,6 +312,7 @@ class Board2Driver(_Driver):
             xy = (x, y, xc, yc)
         if theta is not None:
             gate.take_heading(theta, t_req)
+        self.heading = theta
         if xy is not None:
             self._last = xy[:2]
             self.x_counts, self.y_counts = xy[2], xy[3]

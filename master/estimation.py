@@ -91,6 +91,7 @@ class PaperEKF(ExtendedKalmanFilter):
         self._x_pred = self.x.copy()  # f(x, u), for predict_x
         self._by_rows: dict[tuple[int, ...], tuple] = {}  # H, R, Hx, residual per row set
         self.gated = {"position": 0, "heading": 0, "reopened": 0}
+        self._r_gate = (sigma_xy_m ** 2, sigma_theta_rad ** 2)  # R is diagonal
         self._gated_run = {"position": 0, "heading": 0}
         self._motion, self._joseph = kernels()
 
@@ -98,17 +99,19 @@ class PaperEKF(ExtendedKalmanFilter):
              ) -> tuple[float | None, float | None, float | None]:
         """The measurements that pass the innovation gate (the others None), counted in
         ``gated``; call after the prediction, before ``correct``."""
-        P, R, x = self.P, self.R_full, self.x
+        (p00, p01, p02), (_, p11, _), (_, _, p22) = self.P.tolist()
+        x0, x1, x2 = self.x.tolist()
+        rxy, rth = self._r_gate
         if x_m is not None and y_m is not None:
-            a, b = x_m - x[0], y_m - x[1]
-            s00, s01, s11 = P[0, 0] + R[0, 0], P[0, 1] + R[0, 1], P[1, 1] + R[1, 1]
+            a, b = x_m - x0, y_m - x1
+            s00, s01, s11 = p00 + rxy, p01, p11 + rxy
             det = s00 * s11 - s01 * s01
             d2 = (a * a * s11 - 2 * a * b * s01 + b * b * s00) / det
             if self._refused("position", d2 > GATE_CHI2_POS):
                 x_m = y_m = None
         if theta_rad is not None:
-            nu = wrap_pi(theta_rad - x[2])
-            if self._refused("heading", nu * nu / (P[2, 2] + R[2, 2]) > GATE_CHI2_HDG):
+            nu = wrap_pi(theta_rad - x2)
+            if self._refused("heading", nu * nu / (p22 + rth) > GATE_CHI2_HDG):
                 theta_rad = None
         return x_m, y_m, theta_rad
 

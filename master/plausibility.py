@@ -50,7 +50,8 @@ REBASE_AFTER = 3
 
 @dataclass(frozen=True)
 class Limits:
-    """What the robot can do, from the master's configuration."""
+    """What the robot can do, from the master's configuration.  The rates are worked out
+    once (``__post_init__``): every reply asks."""
 
     top_speed_m_s: float = 0.45
     track_m: float = 0.208
@@ -58,15 +59,21 @@ class Limits:
     margin: float = MARGIN
     slack_s: float = SLACK_S
 
+    def __post_init__(self) -> None:
+        v = self.margin * self.top_speed_m_s  # m/s, margin included
+        object.__setattr__(self, "_v", v)
+        object.__setattr__(self, "_w", v * 2.0 / self.track_m)  # rad/s
+
     def distance_m(self, dt: float) -> float:
         """The furthest a wheel (or the robot) can go in ``dt`` seconds, margin included."""
-        return self.margin * self.top_speed_m_s * (max(dt, 0.0) + self.slack_s)
+        return self._v * ((dt if dt > 0.0 else 0.0) + self.slack_s)  # type: ignore[attr-defined]
 
     def counts(self, dt: float) -> int:
-        return math.ceil(self.distance_m(dt) / self.count_m) + ENC_SLACK_COUNTS
+        d = self._v * ((dt if dt > 0.0 else 0.0) + self.slack_s)  # type: ignore[attr-defined]
+        return math.ceil(d / self.count_m) + ENC_SLACK_COUNTS
 
     def turn_rad(self, dt: float) -> float:
-        return self.distance_m(dt) * 2.0 / self.track_m + HDG_SLACK_RAD
+        return self._w * ((dt if dt > 0.0 else 0.0) + self.slack_s) + HDG_SLACK_RAD  # type: ignore[attr-defined]
 
 
 class EncoderGate:
@@ -105,7 +112,7 @@ class EncoderGate:
 
     def _fits(self, a: tuple[int, int], b: tuple[int, int], dt: float) -> bool:
         n = self.lim.counts(dt)
-        return abs(unwrap16(a[0], b[0])) <= n and abs(unwrap16(a[1], b[1])) <= n
+        return -n <= unwrap16(a[0], b[0]) <= n and -n <= unwrap16(a[1], b[1]) <= n
 
     def _take(self, enc1: int, enc2: int, t: float) -> None:
         self.last, self.t_last = (enc1, enc2), t

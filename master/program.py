@@ -471,7 +471,7 @@ class Master:
             else:
                 mx, my = self._position()
             if not r2.hdg_invalid:
-                mth = hdg_to_heading(r2.hdg)  # type: ignore[arg-type]
+                mth = self.b2.heading  # as the driver judged it
             c.mx, c.my, c.mth = ekf.gate(mx, my, mth)
             ekf.correct(c.mx, c.my, c.mth)
 

@@ -59,6 +59,11 @@ class Deframer:
         return self._gap
 
     @property
+    def holding(self) -> bool:
+        """A partial frame is held."""
+        return bool(self._buf)
+
+    @property
     def pending(self) -> bytes:
         """Bytes of the partial frame held now (at most one frame length)."""
         return bytes(self._buf)
