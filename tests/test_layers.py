@@ -30,3 +30,40 @@ def test_the_scan_sees_relative_function_level_and_upward_imports(tmp_path, monk
     assert "master.x imports sim" in v[0] or "master.x imports sim" in v[1]
     assert any("tools.bench.y imports tools.cli" in s for s in v)
     assert ("protocols/z.py", 1, "protocols.z", "protocols.board1") in set(layers.edges())
+
+
+def test_the_architecture_page_shows_the_imports_as_they_are():
+    page = (layers.ROOT / "docs" / "architecture.md").read_text()
+    assert layers.mermaid() in page, "docs/architecture.md: run python -m tools.layers"
+
+
+def test_the_private_asyncio_names_the_virtual_loop_relies_on_are_there():
+    """VirtualTimeLoop overrides BaseEventLoop's ``call_at`` and ``_run_once`` and keeps
+    their bookkeeping; _FastTimer writes TimerHandle's slots.  A Python whose asyncio
+    changed these must fail here, not run the virtual loop wrong: then the fast timer
+    falls back to asyncio's own (``_Timer is None``) and the overrides need a look."""
+    import asyncio
+
+    from protocols.link import clock
+
+    loop = asyncio.SelectorEventLoop()
+    try:
+        for name in ("_ready", "_stopping", "_selector", "_timer_cancelled_count",
+                     "_debug", "_clock_resolution", "_process_events", "_check_closed",
+                     "_check_thread", "_check_callback", "_run_once"):
+            assert hasattr(loop, name), name
+    finally:
+        loop.close()
+    for name in ("_cancelled", "_run", "_callback", "_args", "_context", "_loop"):
+        assert name in asyncio.Handle.__slots__ or hasattr(asyncio.Handle, name), name
+    assert list(asyncio.TimerHandle.__slots__) == ["_scheduled", "_when"]
+    assert clock._Timer is not None  # the slots are the ones _FastTimer was written for
+    vl = clock.VirtualTimeLoop(start=5.0)
+    try:
+        seen: list[float] = []
+        vl.call_at(7.5, lambda: seen.append(vl.time()))
+        vl.call_at(6.0, lambda: seen.append(vl.time()))
+        vl.run_until_complete(asyncio.sleep(3.0))
+        assert seen == [6.0, 7.5] and vl.time() == 8.0
+    finally:
+        vl.close()
