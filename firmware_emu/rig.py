@@ -183,12 +183,6 @@ class Rig:
         assert self._truth_file is not None
         self._truth_file.flush()
 
-    def link_error(self) -> str | None:
-        for r in self.runners.values():
-            if r.error is not None:
-                return str(r.error)
-        return None
-
     async def stop(self) -> None:
         await cancel_and_wait(self._tasks)
         if self.sim is not None:

@@ -171,10 +171,6 @@ class RuleTable:
         """Firing strength of every rule (min of its two antecedents): (n_rules, ...)."""
         return np.minimum(mu_row[self._ri], mu_col[self._ci])
 
-    def evaluate(self, x_row: np.ndarray, x_col: np.ndarray) -> np.ndarray:
-        """Weighted-average defuzzification (Choomuang eq. 23) over all rules."""
-        return self.defuzz(self.strengths(self.row_bank(x_row), self.col_bank(x_col)))
-
     def defuzz(self, w: np.ndarray) -> np.ndarray:
         den = w.sum(axis=0)
         num = np.tensordot(self._centres, w, axes=1)

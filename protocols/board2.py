@@ -27,7 +27,6 @@ import construct as cs
 
 from .codec import FrameCodec
 from .framing import Deframer
-from .icd import M_PER_COUNT
 
 REQ_ALL = 0x41
 REQ_HEADING = 0x48
@@ -130,7 +129,3 @@ def hdg_to_heading(hdg: int) -> float:
     """Compass HDG to world heading in radians, wrapped to (-pi, pi]."""
     theta = math.radians(90.0 - hdg / 10.0)
     return math.atan2(math.sin(theta), math.cos(theta))
-
-
-def counts_to_m(counts: int) -> float:
-    return counts * M_PER_COUNT

@@ -42,12 +42,3 @@ class LinkError(HilError, ConnectionError):
     def __init__(self, message: str, *, port: str | None = None):
         self.port = port
         super().__init__(message)
-
-
-class LinkTimeout(HilError, TimeoutError):
-    """No complete reply within the deadline."""
-
-    def __init__(self, message: str, *, port: str | None = None, deadline_s: float = 0.0):
-        self.port = port
-        self.deadline_s = deadline_s
-        super().__init__(message)
