@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from enum import StrEnum
 
 import construct as cs
 
@@ -61,7 +62,20 @@ CODECS = {
     0xCF: FrameCodec("board2_nak", _body(0xCF, "byte" / cs.Int8ub), 3),
 }
 REPLY_LENGTHS = {h: c.length for h, c in CODECS.items()}
-_KIND = {h: c.name.removeprefix("board2_") for h, c in CODECS.items()}  # header -> kind
+
+
+class ReplyKind(StrEnum):
+    """What a board II reply is, by its header (a str: ``kind == "all"`` holds too)."""
+
+    ALL = "all"
+    HEADING = "heading"
+    POSITION = "position"
+    ZEROED = "zeroed"
+    VERSION = "version"
+    NAK = "nak"
+
+
+_KIND = {h: ReplyKind(c.name.removeprefix("board2_")) for h, c in CODECS.items()}
 REPLY_HEADER_FOR = {REQ_ALL: 0xC1, REQ_HEADING: 0xC2, REQ_POSITION: 0xC3, REQ_ZERO: 0xC4,
                     REQ_VERSION: 0xC5}
 
@@ -70,7 +84,7 @@ REPLY_HEADER_FOR = {REQ_ALL: 0xC1, REQ_HEADING: 0xC2, REQ_POSITION: 0xC3, REQ_ZE
 class Reply:
     """Any board II reply; fields not carried by ``kind`` are None."""
 
-    kind: str  # all | heading | position | zeroed | version | nak
+    kind: ReplyKind
     hdg: int | None = None
     x: int | None = None
     y: int | None = None

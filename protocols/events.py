@@ -8,12 +8,17 @@ read times on the master side).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Generic, TypeVar
+
+F = TypeVar("F")
 
 
 @dataclass(frozen=True, slots=True)
-class FrameReceived:
-    frame: Any
+class FrameReceived(Generic[F]):
+    """A frame with a good CHK, decoded: ``frame`` is the codec's value (``board1.Command``,
+    ``board1.Reply``, ``board2.Reply``)."""
+
+    frame: F
     raw: bytes
     t: float
 
