@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import asyncio
 import csv
-import gc
 import math
 import time
 from collections.abc import Callable
@@ -340,14 +339,6 @@ class Master:
         t_start = self._t_start = self.clock.now()
         try:
             await self.startup()
-            # filterpy brought in scipy: a few hundred thousand long-lived objects that
-            # every full collection would walk (measured: a 26 ms stall in the cycle, two
-            # exchanges lost). Freeze them out of the collector's sight before the loop.
-            # Under the virtual clock a stall costs no cycle: the collection first (15-27
-            # ms, a twentieth of a whole virtual run) is skipped, the freeze kept.
-            if not self.clock.is_virtual():
-                gc.collect()
-            gc.freeze()
             result = await self._loop()
         except LinkError as e:
             await self.send_stop()
@@ -363,8 +354,6 @@ class Master:
         except BaseException:
             await self.send_stop()
             raise
-        finally:
-            gc.unfreeze()  # a worker runs many masters: let the next run's collector see all
         if not self.stop_sent:  # unless the last command answered was a stop frame (the goal)
             await self.send_stop()
         result.stop_sent = self.stop_sent

@@ -6,7 +6,8 @@ in docs/architecture.md and the rules tests/test_layers.py holds.
 
 The layers, bottom to top: ``protocols`` < ``sim`` < ``firmware_emu`` < ``master`` <
 ``tools``; ``master`` (the PC104 program) knows only the wire, so it imports neither
-``sim`` nor ``firmware_emu``.  Inside ``tools``: ``tools.report`` and ``tools.args`` <
+``sim`` nor ``firmware_emu``.  Inside ``tools``: ``tools.report``, ``tools.args`` and
+``tools.process`` <
 ``tools.harness`` < ``tools.capture``, ``tools.conform``, ``tools.experiments`` <
 ``tools.bench`` (it measures the others) < ``tools.cli``.
 """
@@ -23,8 +24,8 @@ PACKAGES = ("protocols", "sim", "firmware_emu", "master", "tools")
 LAYER = {"protocols": 0, "sim": 1, "firmware_emu": 2, "master": 3, "tools": 4}
 #: the PC104 program knows only the wire
 FORBIDDEN = {"master": {"sim", "firmware_emu"}}
-TOOLS_LAYER = {"report": 0, "args": 0, "layers": 0, "harness": 1, "capture": 2, "conform": 2,
-               "experiments": 2, "bench": 3, "cli": 4}
+TOOLS_LAYER = {"report": 0, "args": 0, "layers": 0, "process": 0, "harness": 1, "capture": 2,
+               "conform": 2, "experiments": 2, "bench": 3, "cli": 4}
 
 
 def module_name(path: Path) -> str:

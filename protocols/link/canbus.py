@@ -11,7 +11,6 @@ can feed a python-can writer (``can.CanutilsLogWriter`` for candump,
 from __future__ import annotations
 
 import asyncio
-import sys
 import threading
 import time
 from typing import Any
@@ -135,9 +134,8 @@ class PythonCanPort(CanPort):
         self._loop = asyncio.get_running_loop()
         self._offset = time.monotonic() - time.time()  # bus stamps are time.time()
         self._stop = threading.Event()
-        # hand the GIL over every 0.5 ms (default 5 ms) so frames reach the loop promptly
-        if sys.getswitchinterval() > 0.0005:
-            sys.setswitchinterval(0.0005)
+        # frames reach the loop promptly when the GIL is handed over often: the command
+        # line sets that (tools.process.prompt_gil), not a port
         self._thread = threading.Thread(target=self._reader, daemon=True, name=f"can {name}")
         self._thread.start()
 

@@ -12,6 +12,7 @@ from protocols import icd
 from protocols.link import run as run_loop
 from protocols.link.clock import try_realtime_priority
 from sim import load_scenario
+from tools.process import prompt_gil
 from tools.report import emit_json, table
 
 NAMES = {0x181: "DRIVE_FB", 0x201: "NAV_POSE", 0x202: "NAV_RATE", 0x301: "SONAR_A",
@@ -59,6 +60,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try_realtime_priority()
+    prompt_gil()
     per, react = run_loop(lambda: measure(args.seconds))
     fast = [v["jitter_ms_p99"] for v in per.values() if v["period_ms"] <= 20]
     out = {"period_jitter_ms_p99": round(max(fast), 3) if fast else None,

@@ -33,6 +33,7 @@ from protocols.errors import ConfigError
 from protocols.link import run as run_loop
 from protocols.link.canbus import PythonCanPort
 from sim import load_scenario
+from tools.process import prompt_gil
 from tools.report import quantile
 
 
@@ -54,6 +55,7 @@ def _probe_interface(interface: str, channel: str) -> None:
 
 
 def rig_main(args: argparse.Namespace) -> int:
+    prompt_gil()
     _check_log(args.can_log)
     scenario = load_scenario(args.scenario)
     server = None
@@ -111,6 +113,7 @@ def master_config(goal: tuple[float, float], tolerance: float, limit: float,
 
 
 def master_main(args: argparse.Namespace) -> int:
+    prompt_gil()
     _probe_interface(args.interface, args.channel)
     if args.goal is None:
         raise ConfigError("--goal X,Y is required")
@@ -143,6 +146,7 @@ def master_main(args: argparse.Namespace) -> int:
 
 
 def run_main(args: argparse.Namespace) -> int:
+    prompt_gil()
     _check_log(args.can_log)
     scenario = load_scenario(args.scenario if args.scenario != "default"
                              else "adaptive-obstacles")

@@ -78,6 +78,9 @@ def can_main(args: argparse.Namespace) -> int:
     import os
 
     from tools.conform.can import InProcessRig, run_can_suite
+    from tools.process import prompt_gil
+
+    prompt_gil()
     from tools.conform.serial import report_line
 
     def show(o) -> None:  # noqa: ANN001

@@ -20,6 +20,7 @@ from protocols.link import SerialTransport, run
 from sim import Scenario
 from tools.harness.config import master_config_for
 from tools.harness.sensors import SimIR, SimVision
+from tools.process import frozen_heap
 
 
 @dataclass
@@ -79,8 +80,10 @@ def run_virtual(scenario: Scenario, seed: int | None = None,
     threshold = gc.get_threshold()
     gc.set_threshold(20_000, *threshold[1:])
     try:
-        return run(lambda: _closed_loop(scenario, seed, faults or {}, "memory", master_over,
-                                        fault_seed), virtual=True, start=1000.0)
+        with frozen_heap(collect=False):
+            return run(lambda: _closed_loop(scenario, seed, faults or {}, "memory",
+                                            master_over, fault_seed), virtual=True,
+                       start=1000.0)
     finally:
         gc.set_threshold(*threshold)
 
@@ -88,5 +91,6 @@ def run_virtual(scenario: Scenario, seed: int | None = None,
 def run_realtime(scenario: Scenario, seed: int | None = None,
                  faults: dict[str, PortFaults] | None = None, fault_seed: int = 0,
                  **master_over: Any) -> LoopRun:
-    return run(lambda: _closed_loop(scenario, seed, faults or {}, "pty", master_over,
-                                    fault_seed))
+    with frozen_heap():
+        return run(lambda: _closed_loop(scenario, seed, faults or {}, "pty", master_over,
+                                        fault_seed))

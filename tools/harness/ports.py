@@ -11,6 +11,7 @@ from master.vision import NoVision, SocketVision
 from protocols.errors import LinkError
 from protocols.link import SerialTransport
 from protocols.link.capture import CaptureFile, CapturingTransport
+from tools.process import frozen_heap
 
 
 async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None,
@@ -43,7 +44,8 @@ async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, m.stop_requested.set)
     try:
-        return await m.run()
+        with frozen_heap():
+            return await m.run()
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(sig)
