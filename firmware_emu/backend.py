@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
+from protocols import icd
 from protocols.icd import M_PER_COUNT
 from sim import Simulator
 
@@ -19,6 +20,33 @@ class DriveBackend(Protocol):
 
 
 class SensorBackend(Protocol):
+    # -- the CAN nodes
+    @property
+    def wheel_diameter_m(self) -> float:
+        return float(self.sim.cfg["wheel_diameter_m"])
+
+    @property
+    def start(self) -> tuple[float, float, float]:
+        return self.sim.scenario.start
+
+    def set_wheel_speeds(self, t: float, left_m_s: float, right_m_s: float) -> None:
+        self._at(t)
+        self.sim.set_wheel_speeds(max(0.0, t - self.t0), left_m_s, right_m_s)
+
+    def can_wheel_counts(self, t: float) -> tuple[int, int]:
+        self._at(t)
+        left, right = self.sim.encoder_counts(icd.CAN_COUNTS_PER_REV)
+        return int(left), int(right)
+
+    def gyro(self, t: float) -> tuple[float, bool]:
+        self._at(t)
+        return float(self.sim.read.gyro_rad_s), bool(self.sim.read.gyro_fault)
+
+    def sonar_ranges(self, t: float) -> list[float]:
+        self._at(t)
+        return [float(r) for r in self.sim.read.sonar]
+
+    # -- board II
     def compass(self, t: float) -> tuple[int, bool]:
         """HDG in tenths of a degree clockwise from north, and HDG_INVALID."""
         ...
@@ -28,8 +56,32 @@ class SensorBackend(Protocol):
         ...
 
 
+class CanBackend(Protocol):
+    """What the CAN platform's nodes need of the world (ICD section 6)."""
+
+    wheel_diameter_m: float
+    start: tuple[float, float, float]  # x, y (m), heading (rad) at power-up
+
+    def set_wheel_speeds(self, t: float, left_m_s: float, right_m_s: float) -> None:
+        """The drive's servo amplifiers: wheel surface speeds, + robot forward."""
+        ...
+
+    def can_wheel_counts(self, t: float) -> tuple[int, int]:
+        """The 2048-count encoders (left, right), + forward, since power-up."""
+        ...
+
+    def gyro(self, t: float) -> tuple[float, bool]:
+        """The fibre gyro's yaw rate (rad/s, + counter-clockwise) and its fault flag."""
+        ...
+
+    def sonar_ranges(self, t: float) -> list[float]:
+        """The eight sonars' ranges in metres (0: no echo)."""
+        ...
+
+
 class SimBackend:
-    """Both backends on one :class:`Simulator`; sim time = clock time - ``t0``."""
+    """Every backend (the serial boards', the CAN nodes') on one :class:`Simulator`; sim
+    time = clock time - ``t0``."""
 
     def __init__(self, sim: Simulator, t0: float) -> None:
         self.sim = sim
@@ -54,6 +106,33 @@ class SimBackend:
         left, right = self.sim.encoder_counts()
         return int(left), int(right)
 
+    # -- the CAN nodes
+    @property
+    def wheel_diameter_m(self) -> float:
+        return float(self.sim.cfg["wheel_diameter_m"])
+
+    @property
+    def start(self) -> tuple[float, float, float]:
+        return self.sim.scenario.start
+
+    def set_wheel_speeds(self, t: float, left_m_s: float, right_m_s: float) -> None:
+        self._at(t)
+        self.sim.set_wheel_speeds(max(0.0, t - self.t0), left_m_s, right_m_s)
+
+    def can_wheel_counts(self, t: float) -> tuple[int, int]:
+        self._at(t)
+        left, right = self.sim.encoder_counts(icd.CAN_COUNTS_PER_REV)
+        return int(left), int(right)
+
+    def gyro(self, t: float) -> tuple[float, bool]:
+        self._at(t)
+        return float(self.sim.read.gyro_rad_s), bool(self.sim.read.gyro_fault)
+
+    def sonar_ranges(self, t: float) -> list[float]:
+        self._at(t)
+        return [float(r) for r in self.sim.read.sonar]
+
+    # -- board II
     def compass(self, t: float) -> tuple[int, bool]:
         self._at(t)
         r = self.sim.read

@@ -26,7 +26,8 @@ from dataclasses import dataclass, field
 from protocols import can as cdb
 from protocols import icd
 from protocols.numeric import int16
-from sim import Simulator
+
+from .backend import CanBackend
 
 Out = list[tuple[int, bytes]]
 
@@ -49,8 +50,8 @@ class Node:
     #: and frames of different nodes due at the same instant would leave as one burst
     phase_s = 0.0
 
-    def __init__(self, sim: Simulator, t0: float) -> None:
-        self.sim = sim
+    def __init__(self, world: CanBackend, t0: float) -> None:
+        self.world = world
         self.t0 = t0
         self.stats = NodeStats()
         # message -> (period, next k, start): sent at start + k * period
@@ -62,9 +63,6 @@ class Node:
     def add_periodic(self, msg: str, period: float, offset_s: float = 0.0) -> None:
         """``msg`` every ``period`` from t0 + phase_s + offset_s."""
         self._sched[msg] = (period, 0, self.t0 + self.phase_s + offset_s)
-
-    def _at(self, t: float) -> None:
-        self.sim.advance_to(max(0.0, t - self.t0))
 
     def next_deadline(self) -> float | None:
         return min(s + k * p for p, k, s in self._sched.values())
@@ -79,7 +77,6 @@ class Node:
                     k += late
                     t = s + k * p
                     self.stats.skipped_slots += late
-                self._at(t)
                 fields = self.fields(msg, t)
                 out.append(cdb.encode(msg, fields))
                 self.sent_log.append((t, msg))
@@ -112,8 +109,8 @@ class DriveNode(Node):
     name = "DRIVE"
     node_id = cdb.NODES["DRIVE"]
 
-    def __init__(self, sim: Simulator, t0: float, watchdog: bool = True) -> None:
-        super().__init__(sim, t0)
+    def __init__(self, world: CanBackend, t0: float, watchdog: bool = True) -> None:
+        super().__init__(world, t0)
         self.add_periodic("DRIVE_FB", icd.CAN_PERIOD_S["DRIVE_FB"])
         self.watchdog = watchdog
         self.last_cmd_t: float | None = None
@@ -132,8 +129,7 @@ class DriveNode(Node):
         if (self.watchdog and self.last_cmd_t is not None and not self.watchdog_stop
                 and now >= self.last_cmd_t + icd.DRIVE_WATCHDOG_S):
             t = self.last_cmd_t + icd.DRIVE_WATCHDOG_S
-            self._at(t)
-            self.sim.set_wheel_speeds(t - self.t0, 0.0, 0.0)
+            self.world.set_wheel_speeds(t, 0.0, 0.0)
             self.watchdog_stop = True
             self.stats.events.append((t, "watchdog"))
         return super().handle_timer(now)
@@ -141,19 +137,18 @@ class DriveNode(Node):
     def received(self, t: float, name: str, f: dict) -> Out:
         if name != "DRIVE_CMD":
             return []
-        self._at(t)
         self.last_cmd_t = t
         self.watchdog_stop = False
         self.seq = int(f["seq"])
         self.enabled = bool(f["enable"])
         left, right = (f["left_speed"] / 1000.0, f["right_speed"] / 1000.0) if self.enabled \
             else (0.0, 0.0)
-        self.sim.set_wheel_speeds(t - self.t0, left, right)
+        self.world.set_wheel_speeds(t, left, right)
         return []
 
     def fields(self, msg: str, t: float) -> dict:
         if msg == "DRIVE_FB":
-            left, right = self.sim.encoder_counts(icd.CAN_COUNTS_PER_REV)
+            left, right = self.world.can_wheel_counts(t)
             self.counter = (self.counter + 1) & 0xFF
             return {"left_count": int16(int(left)), "right_count": int16(int(right)),
                     "seq_echo": self.seq, "status": int(self.watchdog_stop),
@@ -168,23 +163,24 @@ class NavNode(Node):
     phase_s = 0.005
     node_id = cdb.NODES["NAV"]
 
-    def __init__(self, sim: Simulator, t0: float) -> None:
-        super().__init__(sim, t0)
+    def __init__(self, world: CanBackend, t0: float) -> None:
+        super().__init__(world, t0)
         self.add_periodic("NAV_POSE", icd.CAN_PERIOD_S["NAV_POSE"])
         self.add_periodic("NAV_RATE", icd.CAN_PERIOD_S["NAV_RATE"], offset_s=0.001)
-        x0, y0, th0 = sim.scenario.start
+        x0, y0, th0 = world.start
         self.x, self.y, self.theta = x0, y0, th0
         self._last_counts: tuple[int, int] | None = None
         self._last_t: float | None = None
         self.speed = 0.0
         self.counter = 0
-        self.per_count = math.pi * sim.cfg["wheel_diameter_m"] / icd.CAN_COUNTS_PER_REV
+        self.per_count = math.pi * world.wheel_diameter_m / icd.CAN_COUNTS_PER_REV
+        self.gyro_fault = False
 
     def _integrate(self, t: float) -> None:
         if self._last_t is not None and t <= self._last_t:
             return
-        counts = self.sim.encoder_counts(icd.CAN_COUNTS_PER_REV)
-        rate = self.sim.read.gyro_rad_s
+        counts = self.world.can_wheel_counts(t)
+        rate, self.gyro_fault = self.world.gyro(t)
         if self._last_counts is not None and self._last_t is not None:
             dt = t - self._last_t
             d = ((counts[0] - self._last_counts[0]) + (counts[1] - self._last_counts[1])) \
@@ -204,10 +200,10 @@ class NavNode(Node):
             self.counter = (self.counter + 1) & 0xFF
             clamp = lambda v: max(-32768, min(32767, round(v * 1000)))  # noqa: E731
             return {"x": clamp(self.x), "y": clamp(self.y), "theta": round(self.theta, 4),
-                    "counter": self.counter, "status": int(self.sim.read.gyro_fault)}
+                    "counter": self.counter, "status": int(self.gyro_fault)}
         if msg == "NAV_RATE":
             self._integrate(t)
-            return {"yaw_rate": max(-3.2768, min(3.2767, round(self.sim.read.gyro_rad_s, 4))),
+            return {"yaw_rate": max(-3.2768, min(3.2767, round(self.world.gyro(t)[0], 4))),
                     "speed": max(-32768, min(32767, round(self.speed * 1000)))}
         return super().fields(msg, t)
 
@@ -217,14 +213,14 @@ class SonarNode(Node):
     phase_s = 0.011
     node_id = cdb.NODES["SONAR"]
 
-    def __init__(self, sim: Simulator, t0: float) -> None:
-        super().__init__(sim, t0)
+    def __init__(self, world: CanBackend, t0: float) -> None:
+        super().__init__(world, t0)
         self.add_periodic("SONAR_A", icd.CAN_PERIOD_S["SONAR_A"])
         self.add_periodic("SONAR_B", icd.CAN_PERIOD_S["SONAR_B"], offset_s=0.001)
 
     def fields(self, msg: str, t: float) -> dict:
         if msg in ("SONAR_A", "SONAR_B"):
-            r = self.sim.read.sonar
+            r = self.world.sonar_ranges(t)
             base = 0 if msg == "SONAR_A" else 4
             return {f"range_{base + i + 1}": int(round(r[base + i] * 1000)) for i in range(4)}
         return super().fields(msg, t)

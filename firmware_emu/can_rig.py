@@ -19,6 +19,7 @@ from protocols.link.canbus import CanGateway, CanPort, MemoryCanBus, PythonCanPo
 from protocols.link.clock import Waker, cancel_and_wait
 from sim import Scenario, Simulator
 
+from .backend import SimBackend
 from .can_nodes import DriveNode, NavNode, Node, SonarNode
 
 
@@ -108,8 +109,9 @@ class CanRig:
             self._writer = open_writer(cfg.log)
             self.memory.loggers.append(self._writer)
         self._node_tasks: dict[str, asyncio.Task] = {}
-        for node in (DriveNode(self.sim, self.t0, watchdog=cfg.watchdog),
-                     NavNode(self.sim, self.t0), SonarNode(self.sim, self.t0)):
+        world = SimBackend(self.sim, self.t0)
+        for node in (DriveNode(world, self.t0, watchdog=cfg.watchdog),
+                     NavNode(world, self.t0), SonarNode(world, self.t0)):
             self.nodes[node.name] = node
             runner = CanNodeRunner(node, self.memory.port(node.name), self.clock)
             task = asyncio.ensure_future(runner.run())

@@ -186,11 +186,12 @@ async def test_python_can_virtual_bus_and_bus_log(tmp_path, ext):
 def test_a_late_timer_sends_the_current_slot_once_and_skips_the_missed_ones():
     """A real node's periodic timer skips missed slots: after a 0.4 s stall the drive node
     sends one DRIVE_FB (issue 15 saw 20 within 5 ms, its counter running 1 to 0x17)."""
+    from firmware_emu.backend import SimBackend
     from firmware_emu.can_nodes import DriveNode
     from sim import Simulator
 
     sim = Simulator(load_scenario("adaptive-line"), engine="scalar")
-    node = DriveNode(sim, t0=0.0)
+    node = DriveNode(SimBackend(sim, 0.0), t0=0.0)
     out = node.handle_timer(0.4005)
     names = [cdb.decode(fid, data)[0] for fid, data in out]
     assert names.count("DRIVE_FB") == 1 and names.count("HEARTBEAT_DRIVE") == 1
