@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import math
 import os
-import subprocess
 import sys
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -112,7 +112,7 @@ def warm_up() -> None:
 
 
 _defer = False
-_compiling: subprocess.Popen | None = None
+_compiling: int | None = None  # the background compiler's pid (-1: could not start one)
 
 
 def defer_compilation() -> None:
@@ -148,13 +148,40 @@ def _cached(kernel: Any) -> bool:
 
 
 def _compile_elsewhere() -> None:
+    """Spawn ``python -c 'warm_up()'`` off real-time priority before it runs a single
+    instruction (``posix_spawn``'s ``scheduler``: SCHED_OTHER; it refuses SCHED_IDLE), and
+    at SCHED_IDLE from its first line: it runs only when nothing else wants the CPU.  A
+    child forked from a SCHED_FIFO master inherits SCHED_FIFO, which ``os.nice`` does not
+    change: the compilation then ran at real-time priority for 2 s and split the rig's
+    replies on the wire (a tap test failed 6 runs of 6 on a fresh checkout)."""
     global _compiling
     if _compiling is not None:
         return
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
-    _compiling = subprocess.Popen(
-        [sys.executable, "-c", "import os; os.nice(10); import master.kernels as k; "
-         "k.warm_up()"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL, start_new_session=True, env={**os.environ,
-                                                                "PYTHONPATH": path})
+    devnull = os.open(os.devnull, os.O_RDWR)
+    try:
+        _compiling = os.posix_spawn(
+            sys.executable, [sys.executable, "-c", "import os; os.sched_setscheduler(0, "
+                             "os.SCHED_IDLE, os.sched_param(0)); import master.kernels as k; "
+                             "k.warm_up()"],
+            {**os.environ, "PYTHONPATH": path},
+            file_actions=[(os.POSIX_SPAWN_DUP2, devnull, fd) for fd in (0, 1, 2)],
+            setsid=True, scheduler=(os.SCHED_OTHER, os.sched_param(0)))
+    except OSError:  # cannot spawn: the next start compiles, in the foreground
+        _compiling = -1
+    finally:
+        os.close(devnull)
+
+
+def wait_for_compilation(timeout_s: float) -> bool:
+    """Wait for the background compilation, if one was started; True when it is done."""
+    if _compiling is None or _compiling < 0:
+        return True
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        pid, _ = os.waitpid(_compiling, os.WNOHANG)
+        if pid:
+            return True
+        time.sleep(0.05)
+    return False

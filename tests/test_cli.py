@@ -136,9 +136,10 @@ def test_run_from_a_folder_of_ones_own_time_limit_and_paths(tmp_path):
 
 @pytest.mark.realtime
 def test_run_that_gives_up_exits_1_with_its_summary(tmp_path):
-    """Board I hangs for good: the link goes down, the master gives up after --give-up-s;
-    --json prints the summary with the error (it printed nothing)."""
-    p = hil_in(tmp_path, "run", "--out", "r", "--fault", "com1:freeze=1+60", "--give-up-s",
+    """Board I hangs for good 4 s after the rig started (the master drives by then, a fresh
+    checkout's first start included): the link goes down, the master gives up after
+    --give-up-s; --json prints the summary with the error (it printed nothing)."""
+    p = hil_in(tmp_path, "run", "--out", "r", "--fault", "com1:freeze=4+60", "--give-up-s",
                "0.5", "--json")
     assert p.returncode == 1, p.stderr
     d = json.loads(p.stdout)

@@ -295,7 +295,7 @@ def test_deferred_kernels_run_as_python_until_a_background_process_has_cached_th
     code = ("import time, master.kernels as k; k.defer_compilation(); "
             "t = time.perf_counter(); m, j = k.kernels(); dt = time.perf_counter() - t; "
             "print(hasattr(m, 'py_func'), round(dt, 3)); "
-            "k._compiling is None or k._compiling.wait(120)")
+            "assert k.wait_for_compilation(120)")
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "PYTHONPATH": str(ROOT)}
     env.pop("HIL_NO_JIT", None)
 
