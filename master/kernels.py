@@ -120,8 +120,8 @@ def defer_compilation() -> None:
     are not in numba's cache yet (a fresh checkout, a new install), ``kernels()`` hands out
     their plain Python versions (the same results to the bit, tested) and compiles the
     cache in a background process for the next start, instead of holding the first
-    driving command up by the compilation (1.6-1.75 s here; a cached load is 0.22 s).  Process-wide: set by the
-    command-line layer only."""
+    driving command up by the compilation (1.6-1.75 s here; a cached load is 0.22 s).
+    Process-wide: set by the command-line layer only."""
     global _defer
     _defer = True
 

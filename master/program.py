@@ -12,8 +12,8 @@ Every period, on an absolute schedule::
 Nothing reaches the estimator unjudged: a reply that answers too soon is stale, one whose
 values the robot cannot have produced is implausible (``drivers``, ``plausibility``), and
 the EKF gates each measurement on its innovation (``estimation``).  Start-up retries every
-exchange and takes its first heading, position and encoder base only from two replies in
-a row that agree (``startup``).
+exchange and takes its first heading, position and encoder base only from two replies
+that agree (``startup``).
 
 A port with 5 consecutive timeouts is down: reported, tried every cycle, and
 while either port is down the commands are stop frames.  A port down for
@@ -100,8 +100,6 @@ class MasterResult:
     #: distance too)
     max_odometry_step_m: float = 0.0
     ekf_gated: dict[str, int] = field(default_factory=dict)
-
-
 
 
 class TelemetryRow(NamedTuple):
@@ -292,7 +290,7 @@ class Master:
             elif drv.stats.implausible > before:
                 forget()
                 first = None
-        raise MasterError(f"{what}: no two replies in a row that agree in {STARTUP_TRIES} "
+        raise MasterError(f"{what}: no two replies that agree in {STARTUP_TRIES} "
                           f"tries ({drv.describe()})")
 
     async def startup(self) -> float:
