@@ -20,33 +20,6 @@ class DriveBackend(Protocol):
 
 
 class SensorBackend(Protocol):
-    # -- the CAN nodes
-    @property
-    def wheel_diameter_m(self) -> float:
-        return float(self.sim.cfg["wheel_diameter_m"])
-
-    @property
-    def start(self) -> tuple[float, float, float]:
-        return self.sim.scenario.start
-
-    def set_wheel_speeds(self, t: float, left_m_s: float, right_m_s: float) -> None:
-        self._at(t)
-        self.sim.set_wheel_speeds(max(0.0, t - self.t0), left_m_s, right_m_s)
-
-    def can_wheel_counts(self, t: float) -> tuple[int, int]:
-        self._at(t)
-        left, right = self.sim.encoder_counts(icd.CAN_COUNTS_PER_REV)
-        return int(left), int(right)
-
-    def gyro(self, t: float) -> tuple[float, bool]:
-        self._at(t)
-        return float(self.sim.read.gyro_rad_s), bool(self.sim.read.gyro_fault)
-
-    def sonar_ranges(self, t: float) -> list[float]:
-        self._at(t)
-        return [float(r) for r in self.sim.read.sonar]
-
-    # -- board II
     def compass(self, t: float) -> tuple[int, bool]:
         """HDG in tenths of a degree clockwise from north, and HDG_INVALID."""
         ...
@@ -59,8 +32,13 @@ class SensorBackend(Protocol):
 class CanBackend(Protocol):
     """What the CAN platform's nodes need of the world (ICD section 6)."""
 
-    wheel_diameter_m: float
-    start: tuple[float, float, float]  # x, y (m), heading (rad) at power-up
+    @property
+    def wheel_diameter_m(self) -> float: ...
+
+    @property
+    def start(self) -> tuple[float, float, float]:
+        """x, y (m) and heading (rad) at power-up."""
+        ...
 
     def set_wheel_speeds(self, t: float, left_m_s: float, right_m_s: float) -> None:
         """The drive's servo amplifiers: wheel surface speeds, + robot forward."""
@@ -113,7 +91,8 @@ class SimBackend:
 
     @property
     def start(self) -> tuple[float, float, float]:
-        return self.sim.scenario.start
+        x, y, th = self.sim.scenario.start
+        return float(x), float(y), float(th)
 
     def set_wheel_speeds(self, t: float, left_m_s: float, right_m_s: float) -> None:
         self._at(t)
