@@ -23,6 +23,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from protocols import board1
 from protocols.errors import ConfigError
 
 PORTS = ("com1", "com2")
@@ -166,3 +167,48 @@ class FaultInjector:
         elif data:
             pieces.append((data, start))
         return pieces
+
+
+class ScriptedFaults:
+    """Faults set from outside at chosen moments (the master conformance suite, the pytest
+    plugin): the same place in the board's runner as ``FaultInjector``, no randomness.
+
+    The state applies to every reply until changed; ``flag_replies`` marks the next N
+    replies of board I with the STAT bits in ``flags`` (``board1.STAT_WDT``/``STAT_CERR``),
+    the checksum made good again, as a board that did trip would send them.  Every reply
+    a fault touched is logged.
+    """
+
+    def __init__(self, port: str, log: FaultLog) -> None:
+        self.port = port
+        self.log = log
+        self.silent = False  # no replies at all (the board hears but does not answer)
+        self.delay_s = 0.0  # each reply starts this much later than the firmware would
+        self.stray = b""  # bytes sent just before each reply
+        self.flags = 0
+        self.flag_replies = 0
+
+    def frozen(self, t: float) -> bool:
+        return False
+
+    def rx(self, data: bytes, times: list[float]) -> tuple[bytes, list[float]]:
+        return data, times
+
+    def tx(self, frame: bytes, start: float) -> list[tuple[bytes, float]]:
+        if self.silent:
+            self.log.add(start, self.port, "silent", suppressed=frame.hex())
+            return []
+        if self.flag_replies and self.flags and frame[0] == board1.REPLY_SYNC:
+            self.flag_replies -= 1
+            b = bytearray(frame)
+            b[1] |= self.flags
+            b[-1] = (-sum(b[:-1])) & 0xFF
+            frame = bytes(b)
+            self.log.add(start, self.port, "flags", stat=b[1], frame=frame.hex())
+        if self.delay_s:
+            self.log.add(start, self.port, "delay", ms=round(self.delay_s * 1000, 3))
+            start += self.delay_s
+        if self.stray:
+            self.log.add(start, self.port, "stray", data=self.stray.hex())
+            return [(self.stray, start), (frame, -1e-9)]  # the reply right after them
+        return [(frame, start)]

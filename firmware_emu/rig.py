@@ -8,6 +8,7 @@ import csv
 import functools
 import os
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO
 
@@ -25,7 +26,7 @@ from sim import Scenario, Simulator
 from .backend import SimBackend
 from .board1 import Board1Core
 from .board2 import Board2Core
-from .faults import FaultInjector, FaultLog, PortFaults
+from .faults import FaultInjector, FaultLog, PortFaults, ScriptedFaults
 from .runner import BoardRunner
 from .vision import VisionServer
 
@@ -50,6 +51,9 @@ class RigConfig:
     watchdog: bool = True
     pacing: bool = True  # negative control: False writes replies at once (breaks ICD 1)
     accept_bad_checksum: bool = False  # negative control: board I answers bad frames
+    #: faults set from outside while the rig runs (``Rig.scripted``), instead of ``faults``
+    scripted: bool = False
+    board2_version: tuple[int, int] = icd.BOARD2_VERSION  # what board II answers to 'V'
 
 
 class Rig:
@@ -74,6 +78,10 @@ class Rig:
         self._transports: list[Transport] = []
         self._wires: list[WirePort] = []
         self.capture: CaptureFile | None = None
+        self.wires: dict[str, WirePort] = {}
+        self.scripted: dict[str, ScriptedFaults] = {}
+        self._runner_tasks: dict[str, asyncio.Task] = {}
+        self.killed: dict[str, float] = {}  # port -> when ``kill`` closed it
 
     async def start(self) -> None:
         cfg = self.cfg
@@ -90,7 +98,7 @@ class Rig:
         backend = SimBackend(self.sim, self.t0)
         self.board1 = Board1Core(backend, cfg.fw_latency_s[0], watchdog_enabled=cfg.watchdog,
                                  accept_bad_checksum=cfg.accept_bad_checksum)
-        self.board2 = Board2Core(backend, cfg.fw_latency_s[1])
+        self.board2 = Board2Core(backend, cfg.fw_latency_s[1], version=cfg.board2_version)
         rng = np.random.default_rng(cfg.fault_seed)
         if cfg.pcap:
             self.capture = CaptureFile(cfg.pcap)
@@ -115,14 +123,19 @@ class Rig:
                 wire.on_rx = functools.partial(self.capture.record, name, TO_BOARD)
                 wire.on_tx = functools.partial(self.capture.record, name, TO_PC104)
             self._wires.append(wire)
+            self.wires[name] = wire
             pf = cfg.faults.get(name)
-            inj = None
-            if pf is not None and pf.any:
+            inj: FaultInjector | ScriptedFaults | None = None
+            if cfg.scripted:
+                inj = self.scripted[name] = ScriptedFaults(name, self.fault_log)
+            elif pf is not None and pf.any:
                 inj = FaultInjector(name, pf, np.random.default_rng(rng.integers(1 << 32)),
                                     self.fault_log, self.t0)
             runner = BoardRunner(name, core, wire, inj, self.clock)
             self.runners[name] = runner
-            self._tasks.append(asyncio.ensure_future(runner.run()))
+            task = asyncio.ensure_future(runner.run())
+            self._runner_tasks[name] = task
+            self._tasks.append(task)
         pf2 = cfg.faults.get("com2")
         if pf2 is not None:
             for what in ("hdg_invalid", "pos_lost"):
@@ -140,15 +153,47 @@ class Rig:
         self._tasks.append(asyncio.ensure_future(self._ticker()))
 
     async def _window(self, what: str, start: float, dur: float) -> None:
-        assert self.sim is not None
         await self.clock.sleep_until(self.t0 + start, precise=False)
-        self.sim.advance_to(self.clock.now() - self.t0)
-        self.sim.force(what, True)
-        self.fault_log.add(self.clock.now(), "com2", what, state="on", duration_s=dur)
+        self.set_sensor(what, True, duration_s=dur)
         await self.clock.sleep_until(self.t0 + start + dur, precise=False)
+        self.set_sensor(what, False)
+
+    # -- for whoever drives the rig from outside (on the rig's loop) -----------------------
+    def set_sensor(self, what: str, on: bool, **detail: object) -> None:
+        """Force board II's ``hdg_invalid`` or ``pos_lost`` flag on or off, from now."""
+        assert self.sim is not None
         self.sim.advance_to(self.clock.now() - self.t0)
-        self.sim.force(what, False)
-        self.fault_log.add(self.clock.now(), "com2", what, state="off")
+        self.sim.force(what, on)
+        self.fault_log.add(self.clock.now(), "com2", what, state="on" if on else "off",
+                           **detail)
+
+    def listen(self, name: str, on_rx: Callable[[bytes, list[float]], None] | None = None,
+               on_tx: Callable[[bytes, list[float]], None] | None = None) -> None:
+        """Also call ``on_rx(data, times)`` for the bytes board ``name`` receives (their
+        wire-completion times) and ``on_tx`` for those it sends (when each will be on the
+        wire), beside a capture file if one is open."""
+        wire = self.wires[name]
+        for attr, fn in (("on_rx", on_rx), ("on_tx", on_tx)):
+            if fn is None:
+                continue
+            old = getattr(wire, attr)
+            if old is None:
+                setattr(wire, attr, fn)
+            else:
+                def both(data: bytes, times: list[float], a=old, b=fn) -> None:  # noqa: ANN001
+                    a(data, times)
+                    b(data, times)
+                setattr(wire, attr, both)
+
+    def kill(self, name: str) -> None:
+        """The board on ``name`` dies: its runner stops and its port goes away (a pty is
+        closed, so the master's side reads EIO or end of file)."""
+        task = self._runner_tasks.get(name)
+        if task is not None:
+            task.cancel()
+        self.wires[name].close()
+        self.killed[name] = self.clock.now()
+        self.fault_log.add(self.clock.now(), name, "killed")
 
     async def _ticker(self) -> None:
         """Keep the world moving (truth, collisions, vision) when nobody asks."""

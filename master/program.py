@@ -498,6 +498,13 @@ class Master:
         vr, vl_fwd = self.ctrl.step(obs)
         c.vr, c.vl = float(vr), -float(vl_fwd)  # the left motor is mirrored
         reached = dgoal <= cfg.tolerance_m
+        if c.r1 is not None and c.r1.wdt:
+            # board I's watchdog stopped the motors: our commands did not reach it for
+            # 100 ms.  One stop frame first, so the wheels start again from rest under the
+            # controller and not with the last duty slammed back on (docs/protocol.md)
+            self.log("COM1: board I's watchdog stopped the motors (WDT); a stop frame, "
+                     "then driving again")
+            return board1.Command.stop(self._peek_seq()), reached
         if reached or self._down_since:
             return board1.Command.stop(self._peek_seq()), reached
         return command_from_velocities(self._peek_seq(), c.vr, c.vl, cfg.min_duty), reached

@@ -37,6 +37,8 @@ from .numeric import unwrap16  # noqa: F401 - the codec's users unwrap its count
 
 COMMAND_SYNC = 0xA5
 REPLY_SYNC = 0x5A
+STAT_WDT = 0x01  # reply STAT bit 0: the watchdog stopped the motors since the last reply
+STAT_CERR = 0x02  # bit 1: a frame was dropped (bad CHK or timeout) since the last reply
 
 _command_body = cs.Struct(
     "_sync" / cs.Const(bytes([COMMAND_SYNC])),

@@ -8,8 +8,9 @@ The layers, bottom to top: ``protocols`` < ``sim`` < ``firmware_emu`` < ``master
 ``tools``; ``master`` (the PC104 program) knows only the wire, so it imports neither
 ``sim`` nor ``firmware_emu``.  Inside ``tools``: ``tools.report``, ``tools.args`` and
 ``tools.process`` <
-``tools.harness`` < ``tools.capture``, ``tools.conform``, ``tools.experiments`` <
-``tools.bench`` (it measures the others) < ``tools.cli``.
+``tools.harness`` < ``tools.capture``, ``tools.conform``, ``tools.experiments``,
+``tools.testing`` (the HIL test API) < ``tools.bench`` (it measures the others) and
+``tools.pytest_plugin`` < ``tools.cli``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ LAYER = {"protocols": 0, "sim": 1, "firmware_emu": 2, "master": 3, "tools": 4}
 #: the PC104 program knows only the wire
 FORBIDDEN = {"master": {"sim", "firmware_emu"}}
 TOOLS_LAYER = {"report": 0, "args": 0, "layers": 0, "process": 0, "harness": 1, "capture": 2,
-               "conform": 2, "experiments": 2, "bench": 3, "cli": 4}
+               "conform": 2, "experiments": 2, "testing": 2, "bench": 3, "pytest_plugin": 3,
+               "cli": 4}
 
 
 def module_name(path: Path) -> str:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 
 from protocols.errors import ConfigError, LinkError
@@ -10,7 +11,8 @@ from tools.args import positive_int
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("conform", help="certify boards (emulated or real) against the ICD")
+    p = sub.add_parser("conform", help="certify boards (emulated or real), or a master, "
+                                       "against the ICD")
     p.add_argument("--com1", help="board I port or URL (default: start a rig)")
     p.add_argument("--com2", help="board II port or URL")
     p.add_argument("--baud", type=positive_int, default=9600)
@@ -26,6 +28,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="with --can: python-can interface of real nodes (socketcan, remote)")
     p.add_argument("--channel", default=None, help="with --can: python-can channel (can0, ...)")
     p.add_argument("--no-watchdog-rig", action="store_true", help=argparse.SUPPRESS)
+    m = p.add_argument_group("certifying a master (ICD section 4, the master's side of 2-3)")
+    m.add_argument("--master", action="store_true",
+                   help="certify a master: this suite plays the boards")
+    m.add_argument("--master-cmd", metavar="CMD",
+                   help="with --master: start the master with this command, {com1} and {com2} "
+                        "in it (default: print the ports and wait for one)")
+    m.add_argument("--board1-port", metavar="PORT",
+                   help="with --master: serve board I on this real port (default: a pty)")
+    m.add_argument("--board2-port", metavar="PORT", help="with --master: board II's port")
+    m.add_argument("--connect-s", type=float, default=30.0,
+                   help="with --master: wait this long for the master's first byte")
     p.set_defaults(func=main)
 
 
@@ -37,9 +50,17 @@ def main(args: argparse.Namespace) -> int:
             print(f"{c.id:32s} {c.title}" + (f"  [{c.needs}]" if c.needs else ""))
         for cid, title, _fn, needs in CAN_CLAUSES:
             print(f"{cid:32s} {title}  [--can]" + (f"  [{needs}]" if needs else ""))
+        from tools.conform.master import CLAUSES as MASTER_CLAUSES
+        for c in MASTER_CLAUSES:
+            print(f"{c.id:32s} {c.title}  [--master]"
+                  + ("  [--master-cmd]" if c.needs_spawn else ""))
         return 0
     if args.can:
         return can_main(args)
+    if args.master:
+        return master_main(args)
+    if args.master_cmd or args.board1_port or args.board2_port:
+        raise ConfigError("--master-cmd, --board1-port and --board2-port go with --master")
     if bool(args.com1) != bool(args.com2):
         raise ConfigError("give both --com1 and --com2, or neither (to test a fresh rig)")
 
@@ -101,4 +122,36 @@ def can_main(args: argparse.Namespace) -> int:
                   file=sys.stderr)
             outcomes = run_can_suite("virtual", chan, simulator=True, only=args.only,
                                      progress=show)
+    return finish(outcomes, args)
+
+
+def master_main(args: argparse.Namespace) -> int:
+    from tools.conform.master import Options, run_master_suite
+    from tools.conform.serial import report_line
+    from tools.process import prompt_gil
+
+    if args.com1 or args.com2 or args.can:
+        raise ConfigError("--master plays the boards itself: --com1/--com2/--can do not apply "
+                          "(--board1-port/--board2-port serve real ports)")
+    if bool(args.board1_port) != bool(args.board2_port):
+        raise ConfigError("give both --board1-port and --board2-port, or neither (ptys)")
+    if args.master_cmd and ("{com1}" not in args.master_cmd or "{com2}" not in args.master_cmd):
+        raise ConfigError(f"--master-cmd {args.master_cmd!r}: put {{com1}} and {{com2}} where "
+                          f"the master takes its ports")
+    prompt_gil()
+    say = functools.partial(print, file=sys.stderr, flush=True)
+    opt = Options(master_cmd=args.master_cmd, board1_port=args.board1_port,
+                  board2_port=args.board2_port, baud=args.baud, connect_s=args.connect_s,
+                  say=say)
+    say("hil conform --master: " + (f"the master is {args.master_cmd!r}" if args.master_cmd
+                                    else "a master started by hand")
+        + (f", the boards on {args.board1_port} and {args.board2_port}" if args.board1_port
+           else ", the boards on fresh ptys")
+        + "; about 30 s")
+
+    def show(o) -> None:  # noqa: ANN001
+        print(report_line(o), flush=True)
+
+    outcomes = run_master_suite(opt, only=args.only, time_bound_s=args.time_bound,
+                                progress=show)
     return finish(outcomes, args)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import gc
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from firmware_emu.faults import PortFaults
@@ -19,7 +19,9 @@ from master.program import Master, MasterResult
 from protocols.link import SerialTransport, run
 from sim import Scenario
 from tools.harness.config import master_config_for
+from tools.harness.schedule import Fault, schedule
 from tools.harness.sensors import SimIR, SimVision
+from tools.harness.traffic import PortLog
 from tools.process import frozen_heap
 
 
@@ -30,6 +32,10 @@ class LoopRun:
     collisions: list[Any]
     final_truth: tuple[float, float, float]
     t0: float
+    #: what the master sent, frame by frame (``watch=True``, or a fault schedule)
+    com1: PortLog | None = None
+    com2: PortLog | None = None
+    faults: list[dict[str, Any]] = field(default_factory=list)
 
     def final_error(self, which: str) -> float:
         est = self.result.ekf if which == "ekf" else self.result.odometry
@@ -42,14 +48,22 @@ def _needs_ir(master_over: dict[str, Any]) -> bool:
 
 
 async def _closed_loop(scenario: Scenario, seed: int | None, faults: dict[str, PortFaults],
-                       transport: str, master_over: dict[str, Any], fault_seed: int = 0
-                       ) -> LoopRun:
+                       transport: str, master_over: dict[str, Any], fault_seed: int = 0,
+                       plan: list[Fault] | None = None, watch: bool = False) -> LoopRun:
     ir = _needs_ir(master_over)
     # in memory, nobody watches a reply's bytes in between: write each one whole at its
     # last byte's wire time (the fault injector works on whole replies before that)
     rig = Rig(RigConfig(scenario, seed=seed, transport=transport, faults=faults, ir=ir,
-                        coalesce=transport == "memory", fault_seed=fault_seed))
+                        coalesce=transport == "memory", fault_seed=fault_seed,
+                        scripted=plan is not None))
     await rig.start()
+    logs: dict[str, PortLog] = {}
+    if watch or plan is not None:
+        for name in ("com1", "com2"):
+            logs[name] = PortLog(name, now=rig.clock.now, baud=rig.cfg.baud)
+            rig.listen(name, logs[name].on_rx, logs[name].on_tx)
+    if plan:
+        schedule(rig, plan)
     opened: list[SerialTransport] = []
     try:
         if transport == "memory":
@@ -63,8 +77,10 @@ async def _closed_loop(scenario: Scenario, seed: int | None, faults: dict[str, P
         res = await m.run()
         assert rig.sim is not None
         rig.sim.advance_to(res.t_end - rig.t0)
+        for log in logs.values():
+            log.complete = True
         return LoopRun(res, list(rig.sim.truth), list(rig.sim.collisions), rig.sim.pose(),
-                       rig.t0)
+                       rig.t0, logs.get("com1"), logs.get("com2"), list(rig.fault_log.entries))
     finally:
         for t in opened:
             t.close()
@@ -73,7 +89,10 @@ async def _closed_loop(scenario: Scenario, seed: int | None, faults: dict[str, P
 
 def run_virtual(scenario: Scenario, seed: int | None = None,
                 faults: dict[str, PortFaults] | None = None, fault_seed: int = 0,
+                plan: list[Fault] | None = None, watch: bool = False,
                 **master_over: Any) -> LoopRun:
+    """``plan``: faults at moments (``tools.harness.schedule.fault``); ``watch``: keep
+    every frame the master sent in ``LoopRun.com1``/``com2`` (a plan does too)."""
     # a run allocates a few hundred short-lived objects a cycle: collecting the youngest
     # generation every 700 allocations cost 2-3 % of a run; every 20,000 here, as before
     # after the run (a pause of the wall clock costs nothing in virtual time)
@@ -82,8 +101,8 @@ def run_virtual(scenario: Scenario, seed: int | None = None,
     try:
         with frozen_heap(collect=False):
             return run(lambda: _closed_loop(scenario, seed, faults or {}, "memory",
-                                            master_over, fault_seed), virtual=True,
-                       start=1000.0)
+                                            master_over, fault_seed, plan, watch),
+                       virtual=True, start=1000.0)
     finally:
         gc.set_threshold(*threshold)
 
