@@ -140,3 +140,23 @@ def test_our_master_answers_wdt_with_one_stop_frame_then_drives():
     assert drives(run.com1.commands(t - 0.1, t)[-1].command)
     assert is_stop(after[0].command), [a.describe(t) for a in after[:3]]
     assert all(drives(a.command) for a in after[1:10]), [a.describe(t) for a in after[:10]]
+
+
+@pytest.mark.realtime
+def test_boards_on_real_ports_certify_a_master_on_the_far_end():
+    """--board1-port/--board2-port over two null-modem cables (pty pairs joined by a
+    thread): the master opens the far ends, as a PC104 across real serial lines would;
+    a board that dies there goes quiet, and the master gives up on its own."""
+    from .nullmodem import NullModem
+    with NullModem() as c1, NullModem() as c2:
+        cmd = our_master_cmd(*GOAL).replace("{com1}", c1.ends[1]).replace("{com2}", c2.ends[1])
+        for _attempt in range(2):
+            p = conform("--board1-port", c1.ends[0], "--board2-port", c2.ends[0],
+                        "--master-cmd", cmd)
+            if p.returncode == 0:
+                break
+    assert p.returncode == 0, p.stdout + p.stderr
+    res = outcome_lines(p.stdout)
+    assert res == {c: "PASS" for c in ALL}
+    dies = next(ln for ln in p.stdout.splitlines() if "ICD4.board-dies" in ln)
+    assert "giving up" in dies and "within 10 s" in dies

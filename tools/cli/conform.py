@@ -135,9 +135,10 @@ def master_main(args: argparse.Namespace) -> int:
                           "(--board1-port/--board2-port serve real ports)")
     if bool(args.board1_port) != bool(args.board2_port):
         raise ConfigError("give both --board1-port and --board2-port, or neither (ptys)")
-    if args.master_cmd and ("{com1}" not in args.master_cmd or "{com2}" not in args.master_cmd):
+    if (args.master_cmd and not args.board1_port
+            and ("{com1}" not in args.master_cmd or "{com2}" not in args.master_cmd)):
         raise ConfigError(f"--master-cmd {args.master_cmd!r}: put {{com1}} and {{com2}} where "
-                          f"the master takes its ports")
+                          f"the master takes its ports (the suite's ptys)")
     prompt_gil()
     say = functools.partial(print, file=sys.stderr, flush=True)
     opt = Options(master_cmd=args.master_cmd, board1_port=args.board1_port,
@@ -147,7 +148,7 @@ def master_main(args: argparse.Namespace) -> int:
                                     else "a master started by hand")
         + (f", the boards on {args.board1_port} and {args.board2_port}" if args.board1_port
            else ", the boards on fresh ptys")
-        + "; about 30 s")
+        + "; about 20 s")
 
     def show(o) -> None:  # noqa: ANN001
         print(report_line(o), flush=True)

@@ -121,6 +121,7 @@ class Session:
     com2: PortLog
     paths: dict[str, str]
     spawned: bool
+    real_ports: bool = False  # the boards on ports the user named (a dead board goes quiet)
     t_connect: float | None = None  # the master's first byte
     t_drive: float | None = None  # its first driving command
     t0: float | None = None  # the script's zero
@@ -165,7 +166,8 @@ def run_session(name: str, opt: Options, *, version: tuple[int, int] = icd.BOARD
     began = time.monotonic()
     with LiveRig(baud=opt.baud, board1_port=opt.board1_port, board2_port=opt.board2_port,
                  board2_version=version) as rig:
-        s = Session(name, rig.com1, rig.com2, dict(rig.paths), spawned=bool(opt.master_cmd))
+        s = Session(name, rig.com1, rig.com2, dict(rig.paths), spawned=bool(opt.master_cmd),
+                    real_ports=rig.real_ports)
         proc = None
         if opt.master_cmd:
             proc = MasterProcess(opt.master_cmd, rig.paths["com1"], rig.paths["com2"],
@@ -509,7 +511,7 @@ def board_dies(s: Session) -> Verdict:
     said = s.output.lower()
     names = ("com2", s.paths.get("com2", "?").lower())
     ok_msg = any(n in said for n in names)
-    budget = DIES_BUDGET_S if "/dev/pts/" in s.paths.get("com2", "") else DIES_QUIET_BUDGET_S
+    budget = DIES_QUIET_BUDGET_S if s.real_ports else DIES_BUDGET_S
     ok = bool(stop) and took is not None and took <= budget and bool(s.returncode) and ok_msg
     last = [ln for ln in s.output.splitlines() if ln.strip()]
     return (ok, f"stop frame on COM1 after it: {'yes' if stop else 'no'}; exit "
@@ -517,7 +519,9 @@ def board_dies(s: Session) -> Verdict:
                    else "none")
                 + f"; message: {last[-1][:120] if last else '(none)'}",
             f"a stop frame on COM1, exit within {budget:.0f} s with a status other than 0 and "
-            f"a message naming COM2", "injected: board II's port closed (a dead board)")
+            f"a message naming COM2",
+            "injected: board II " + ("silent for good (a dead board on a real line)"
+                                     if s.real_ports else "dead: its pty closed"))
 
 
 def version_probe(s: Session) -> Verdict:

@@ -225,9 +225,6 @@ class MasterProcess:
                  name: str = "master", **fields: str) -> None:
         """``fields``: more ``{name}`` places in ``cmd`` (the plugin fills ``{goal}`` and
         ``{start}`` from the scenario)."""
-        if "{com1}" not in cmd or "{com2}" not in cmd:
-            raise ConfigError(f"--master-cmd {cmd!r}: it needs {{com1}} and {{com2}} where "
-                              f"the ports go")
         try:
             self.argv = shlex.split(cmd.format(com1=shlex.quote(com1), com2=shlex.quote(com2),
                                                **{k: shlex.quote(v) for k, v in fields.items()}))
