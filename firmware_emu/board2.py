@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from protocols import board2, icd
+from protocols.board2 import ReplyKind
 from protocols.numeric import int16
 
 from .backend import SensorBackend
@@ -63,23 +64,24 @@ class Board2Core:
         if b == board2.REQ_ALL:
             hdg, bad = self.sensors.compass(t)
             x, y, lost = self._xy(t)
-            r = board2.Reply("all", hdg=hdg, x=x, y=y, hdg_invalid=int(bad), pos_lost=int(lost))
+            r = board2.Reply(ReplyKind.ALL, hdg=hdg, x=x, y=y, hdg_invalid=int(bad),
+                             pos_lost=int(lost))
         elif b == board2.REQ_HEADING:
             hdg, bad = self.sensors.compass(t)
             _, _, lost = self._xy(t)
-            r = board2.Reply("heading", hdg=hdg, hdg_invalid=int(bad), pos_lost=int(lost))
+            r = board2.Reply(ReplyKind.HEADING, hdg=hdg, hdg_invalid=int(bad), pos_lost=int(lost))
         elif b == board2.REQ_POSITION:
             _, bad = self.sensors.compass(t)
             x, y, lost = self._xy(t)
-            r = board2.Reply("position", x=x, y=y, hdg_invalid=int(bad), pos_lost=int(lost))
+            r = board2.Reply(ReplyKind.POSITION, x=x, y=y, hdg_invalid=int(bad), pos_lost=int(lost))
         elif b == board2.REQ_ZERO:
             x, y, lost = self.sensors.position_counts(t)
             _, bad = self.sensors.compass(t)
             self.zero = (x, y)
-            r = board2.Reply("zeroed", hdg_invalid=int(bad), pos_lost=int(lost))
+            r = board2.Reply(ReplyKind.ZEROED, hdg_invalid=int(bad), pos_lost=int(lost))
         elif b == board2.REQ_VERSION:
-            r = board2.Reply("version", major=self.version[0], minor=self.version[1])
+            r = board2.Reply(ReplyKind.VERSION, major=self.version[0], minor=self.version[1])
         else:
             self.stats.naks += 1
-            r = board2.Reply("nak", byte=b)
+            r = board2.Reply(ReplyKind.NAK, byte=b)
         return r.encode(), t + self.t_fw

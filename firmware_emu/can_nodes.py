@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from protocols import can as cdb
 from protocols import icd
@@ -96,10 +97,10 @@ class Node:
             return []
         return self.received(t, name, fields)
 
-    def received(self, t: float, name: str, fields: dict) -> Out:
+    def received(self, t: float, name: str, fields: dict[str, Any]) -> Out:
         return []
 
-    def fields(self, msg: str, t: float) -> dict:
+    def fields(self, msg: str, t: float) -> dict[str, Any]:
         if msg.startswith("HEARTBEAT_"):
             return {"state": cdb.STATE_OPERATIONAL}
         raise KeyError(msg)
@@ -134,7 +135,7 @@ class DriveNode(Node):
             self.stats.events.append((t, "watchdog"))
         return super().handle_timer(now)
 
-    def received(self, t: float, name: str, f: dict) -> Out:
+    def received(self, t: float, name: str, f: dict[str, Any]) -> Out:
         if name != "DRIVE_CMD":
             return []
         self.last_cmd_t = t
@@ -146,7 +147,7 @@ class DriveNode(Node):
         self.world.set_wheel_speeds(t, left, right)
         return []
 
-    def fields(self, msg: str, t: float) -> dict:
+    def fields(self, msg: str, t: float) -> dict[str, Any]:
         if msg == "DRIVE_FB":
             left, right = self.world.can_wheel_counts(t)
             self.counter = (self.counter + 1) & 0xFF
@@ -194,11 +195,12 @@ class NavNode(Node):
         self._last_counts = (int(counts[0]), int(counts[1]))
         self._last_t = t
 
-    def fields(self, msg: str, t: float) -> dict:
+    def fields(self, msg: str, t: float) -> dict[str, Any]:
         if msg == "NAV_POSE":
             self._integrate(t)
             self.counter = (self.counter + 1) & 0xFF
-            clamp = lambda v: max(-32768, min(32767, round(v * 1000)))  # noqa: E731
+            def clamp(v: float) -> int:
+                return max(-32768, min(32767, round(v * 1000)))
             return {"x": clamp(self.x), "y": clamp(self.y), "theta": round(self.theta, 4),
                     "counter": self.counter, "status": int(self.gyro_fault)}
         if msg == "NAV_RATE":
@@ -218,7 +220,7 @@ class SonarNode(Node):
         self.add_periodic("SONAR_A", icd.CAN_PERIOD_S["SONAR_A"])
         self.add_periodic("SONAR_B", icd.CAN_PERIOD_S["SONAR_B"], offset_s=0.001)
 
-    def fields(self, msg: str, t: float) -> dict:
+    def fields(self, msg: str, t: float) -> dict[str, Any]:
         if msg in ("SONAR_A", "SONAR_B"):
             r = self.world.sonar_ranges(t)
             base = 0 if msg == "SONAR_A" else 4

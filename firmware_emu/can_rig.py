@@ -77,7 +77,7 @@ class CanRig:
         self.nodes: dict[str, Node] = {}
         self.memory: MemoryCanBus | None = None
         self._ports: list[CanPort] = []
-        self._tasks: list[asyncio.Task] = []
+        self._tasks: list[asyncio.Task[None]] = []
         self._writer: Any = None
         self._gateway: CanGateway | None = None
 
@@ -108,7 +108,7 @@ class CanRig:
         if cfg.log:
             self._writer = open_writer(cfg.log)
             self.memory.loggers.append(self._writer)
-        self._node_tasks: dict[str, asyncio.Task] = {}
+        self._node_tasks: dict[str, asyncio.Task[None]] = {}
         world = SimBackend(self.sim, self.t0)
         for node in (DriveNode(world, self.t0, watchdog=cfg.watchdog),
                      NavNode(world, self.t0), SonarNode(world, self.t0)):

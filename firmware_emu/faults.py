@@ -212,3 +212,7 @@ class ScriptedFaults:
             self.log.add(start, self.port, "stray", data=self.stray.hex())
             return [(self.stray, start), (frame, -1e-9)]  # the reply right after them
         return [(frame, start)]
+
+
+#: what a board's runner takes: seeded faults or scripted ones
+BoardFaults = FaultInjector | ScriptedFaults

@@ -10,7 +10,7 @@ import os
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 
@@ -69,9 +69,9 @@ class Rig:
         self.user_ends: dict[str, MemoryTransport] = {}
         self.paths: dict[str, str] = {}
         self.vision: VisionServer | None = None
-        self._tasks: list[asyncio.Task] = []
+        self._tasks: list[asyncio.Task[None]] = []
         self._truth_file: IO[str] | None = None
-        self._truth_writer = None
+        self._truth_writer: Any = None  # a csv writer once --truth is open
         self._truth_done = 0
         self._collisions_done = 0
         self._tmpdir: str | None = None
@@ -80,7 +80,7 @@ class Rig:
         self.capture: CaptureFile | None = None
         self.wires: dict[str, WirePort] = {}
         self.scripted: dict[str, ScriptedFaults] = {}
-        self._runner_tasks: dict[str, asyncio.Task] = {}
+        self._runner_tasks: dict[str, asyncio.Task[None]] = {}
         self.killed: dict[str, float] = {}  # port -> when ``kill`` closed it
 
     async def start(self) -> None:
@@ -180,7 +180,9 @@ class Rig:
             if old is None:
                 setattr(wire, attr, fn)
             else:
-                def both(data: bytes, times: list[float], a=old, b=fn) -> None:  # noqa: ANN001
+                def both(data: bytes, times: list[float],
+                         a: Callable[[bytes, list[float]], None] = old,
+                         b: Callable[[bytes, list[float]], None] = fn) -> None:
                     a(data, times)
                     b(data, times)
                 setattr(wire, attr, both)

@@ -24,7 +24,7 @@ from protocols.errors import LinkError
 from protocols.link import Clock
 from protocols.link.wire import WirePort
 
-from .faults import FaultInjector
+from .faults import BoardFaults
 
 
 class Core(Protocol):
@@ -40,7 +40,7 @@ FROZEN_POLL_S = 0.001  # a frozen board looks again for its timers this often
 
 class BoardRunner:
     def __init__(self, name: str, core: Core, wire: WirePort,
-                 faults: FaultInjector | None = None, clock: Clock | None = None) -> None:
+                 faults: BoardFaults | None = None, clock: Clock | None = None) -> None:
         self.name = name
         self.core = core
         self.wire = wire

@@ -16,13 +16,14 @@ import asyncio
 import contextlib
 import json
 import os
+from typing import Any
 
 import numpy as np
 
 from sim import Simulator
 
 
-def points_message(t: float, pts: np.ndarray) -> dict:
+def points_message(t: float, pts: np.ndarray) -> dict[str, Any]:
     if len(pts) == 0:
         return {"t": round(t, 6), "points": [[0.0, 0.0, 0.0]]}
     return {"t": round(t, 6),

@@ -32,7 +32,9 @@ import construct as cs
 from .checksum import frame_ok
 from .codec import FrameCodec
 from .framing import Deframer
-from .icd import COMMAND_LEN, PARTIAL_TIMEOUT_S, REPLY_LEN
+from .icd import COMMAND_LEN as COMMAND_LEN
+from .icd import PARTIAL_TIMEOUT_S as PARTIAL_TIMEOUT_S
+from .icd import REPLY_LEN as REPLY_LEN
 from .numeric import unwrap16  # noqa: F401 - the codec's users unwrap its counters
 
 COMMAND_SYNC = 0xA5
@@ -146,5 +148,5 @@ def reply_deframer(gap_timeout_s: float | None = None) -> Deframer:
     return Deframer({REPLY_SYNC: REPLY_LEN}, _decode_checked(Reply), gap_timeout_s)
 
 
-def _decode_checked(cls):  # noqa: ANN001, ANN202
+def _decode_checked(cls: type[Command] | type[Reply]) -> Callable[[bytes], Command | Reply]:
     return lambda raw: cls.decode(raw, verify=False)

@@ -48,7 +48,7 @@ class FrameCodec:
         plain 29 us, compiled 11-12 us, fast about 1 us."""
         try:
             if form == "plain":
-                return self.plain.build({"body": {"value": fields}})
+                return bytes(self.plain.build({"body": {"value": fields}}))
             if form == "fast" and self.fast is not None:
                 body = self.fast.build(fields)
             elif form in self.FORMS:

@@ -8,7 +8,7 @@ read times on the master side).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 F = TypeVar("F")
 
@@ -50,4 +50,4 @@ class StrayBytesDiscarded:
     t: float
 
 
-Event = FrameReceived | ChecksumFailed | FrameTimedOut | StrayBytesDiscarded
+Event = FrameReceived[Any] | ChecksumFailed | FrameTimedOut | StrayBytesDiscarded

@@ -24,7 +24,9 @@ STATE_OPERATIONAL, STATE_PREOPERATIONAL, STATE_STOPPED = 0x05, 0x7F, 0x04
 
 @lru_cache(maxsize=1)
 def database() -> cantools.database.can.Database:
-    return cantools.database.load_file(str(DBC_PATH))
+    db = cantools.database.load_file(str(DBC_PATH))
+    assert isinstance(db, cantools.database.can.Database)
+    return db
 
 
 class UnknownId(RemoteProtocolError):
@@ -52,6 +54,7 @@ def decode(arbitration_id: int, data: bytes) -> tuple[str, dict[str, Any]]:
         raise WrongDlc(f"{msg.name} (0x{arbitration_id:03x}) with DLC {len(data)}, expected "
                        f"{msg.length}", data=bytes(data))
     fields = msg.decode(bytes(data), decode_choices=False, scaling=True)
+    assert isinstance(fields, dict)
     return msg.name, dict(fields)
 
 

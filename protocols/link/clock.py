@@ -24,8 +24,9 @@ import itertools
 import os
 import selectors
 import time
+from collections import deque
 from collections.abc import Awaitable, Callable
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 T = TypeVar("T")
 DEFAULT_SPIN_S = float(os.environ.get("HIL_SPIN_US", "50")) / 1e6
@@ -64,7 +65,9 @@ def _fast_timer_class() -> type[asyncio.TimerHandle] | None:
     class _FastTimer(asyncio.TimerHandle):
         __slots__ = ()
 
-        def __init__(self, when, callback, args, loop, context=None):  # noqa: ANN001
+        def __init__(self, when: float, callback: Callable[..., object],
+                     args: tuple[Any, ...], loop: asyncio.AbstractEventLoop,
+                     context: contextvars.Context | None = None) -> None:
             self._context = contextvars.copy_context() if context is None else context
             self._loop = loop
             self._callback = callback
@@ -98,6 +101,20 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
 
     virtual = True
 
+    if TYPE_CHECKING:  # BaseEventLoop's private names this loop uses (tests/test_layers.py
+        # checks that the running Python still has them)
+        _ready: deque[asyncio.Handle]
+        _stopping: bool
+        _debug: bool
+        _selector: selectors.BaseSelector
+        _timer_cancelled_count: int
+
+        def _check_closed(self) -> None: ...
+        def _check_thread(self) -> None: ...
+        def _check_callback(self, callback: object, method: str) -> None: ...
+        def _process_events(self, events: list[tuple[selectors.SelectorKey, int]]
+                            ) -> None: ...
+
     def __init__(self, start: float = 0.0) -> None:
         self._vsel = _VirtualSelector()
         super().__init__(self._vsel)
@@ -109,7 +126,8 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     def time(self) -> float:
         return self._vt
 
-    def call_at(self, when, callback, *args, context=None):  # type: ignore[override]
+    def call_at(self, when: float, callback: Callable[..., object],  # type: ignore[override]
+                *args: Any, context: contextvars.Context | None = None) -> asyncio.TimerHandle:
         if when is None:
             raise TypeError("when cannot be None")
         self._check_closed()
@@ -120,7 +138,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
                  and not self._debug else asyncio.TimerHandle(when, callback, args, self,
                                                               context))
         heapq.heappush(self._timers, (when, next(self._timer_seq), timer))
-        timer._scheduled = True  # noqa: SLF001 - what BaseEventLoop.call_at sets
+        timer._scheduled = True  # type: ignore[attr-defined]  # what BaseEventLoop.call_at sets
         return timer
 
     def _run_once(self) -> None:
@@ -129,17 +147,17 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         if n > _CLEANUP_MIN and self._timer_cancelled_count / n > _CLEANUP_FRACTION:
             keep = []
             for item in timers:
-                if item[2]._cancelled:  # noqa: SLF001
-                    item[2]._scheduled = False  # noqa: SLF001
+                if item[2]._cancelled:
+                    item[2]._scheduled = False  # type: ignore[attr-defined]
                 else:
                     keep.append(item)
             heapq.heapify(keep)
             self._timers = timers = keep
             self._timer_cancelled_count = 0
         else:
-            while timers and timers[0][2]._cancelled:  # noqa: SLF001
+            while timers and timers[0][2]._cancelled:
                 self._timer_cancelled_count -= 1
-                heapq.heappop(timers)[2]._scheduled = False  # noqa: SLF001
+                heapq.heappop(timers)[2]._scheduled = False  # type: ignore[attr-defined]
         ready = self._ready
         if ready or self._stopping or timers:
             # never a wait: a zero-timeout poll where a real fd is registered (with only
@@ -148,23 +166,23 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
                 events = self._selector.select(0)
                 if events:
                     self._process_events(events)
-                    events = None
+                del events
             if not ready and not self._stopping and timers and self._vt < timers[0][0]:
                 self._vt = timers[0][0]  # nothing to do until then: jump
         else:
             events = self._selector.select(None)  # only a thread or a real fd can wake us
             self._process_events(events)
-            events = None
+            del events
         now = self._vt
         while timers and timers[0][0] <= now:
             handle = heapq.heappop(timers)[2]
-            handle._scheduled = False  # noqa: SLF001
+            handle._scheduled = False  # type: ignore[attr-defined]
             ready.append(handle)
         for _ in range(len(ready)):
-            handle = ready.popleft()
-            if not handle._cancelled:  # noqa: SLF001
-                handle._run()  # noqa: SLF001
-        handle = None  # break cycles when an exception occurs
+            h = ready.popleft()
+            if not h._cancelled:
+                h._run()
+        handle = h = None  # type: ignore[assignment]  # break cycles when an exception occurs
 
     def close(self) -> None:
         super().close()
@@ -272,7 +290,7 @@ class Waker:
         return deadline is not None and loop.time() >= deadline
 
 
-async def cancel_and_wait(tasks: list[asyncio.Task]) -> None:
+async def cancel_and_wait(tasks: list[asyncio.Task[Any]]) -> None:
     """Cancel tasks and wait for them to finish, whatever they raise."""
     for t in tasks:
         t.cancel()

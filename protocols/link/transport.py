@@ -265,7 +265,7 @@ class SerialTransport(Transport):
         # os.read on the (non-blocking) fd pyserial opened: one system call, where
         # pyserial's read adds an ioctl and a select (about 30 us a wake-up)
         try:
-            data = os.read(self._fd, 4096)  # type: ignore[arg-type]
+            data = os.read(self._fd, 4096)
             if not data:
                 raise serial.SerialException("device reports readiness to read but returned "
                                              "no data (device disconnected?)")

@@ -51,9 +51,9 @@ def main(args: argparse.Namespace) -> int:
         for cid, title, _fn, needs in CAN_CLAUSES:
             print(f"{cid:32s} {title}  [--can]" + (f"  [{needs}]" if needs else ""))
         from tools.conform.master import CLAUSES as MASTER_CLAUSES
-        for c in MASTER_CLAUSES:
-            print(f"{c.id:32s} {c.title}  [--master]"
-                  + ("  [--master-cmd]" if c.needs_spawn else ""))
+        for mc in MASTER_CLAUSES:
+            print(f"{mc.id:32s} {mc.title}  [--master]"
+                  + ("  [--master-cmd]" if mc.needs_spawn else ""))
         return 0
     if args.can:
         return can_main(args)

@@ -88,7 +88,7 @@ class LiveRig:
         loop, fut = self._loop, self._stop
         if loop is not None and fut is not None and not loop.is_closed():
             try:
-                loop.call_soon_threadsafe(lambda: fut.done() or fut.set_result(None))
+                loop.call_soon_threadsafe(_set_done, fut)
             except RuntimeError:  # the loop has closed in between
                 pass
         if self._thread is not None:
@@ -215,6 +215,11 @@ class LiveRig:
 
     def fault_log(self) -> list[dict[str, Any]]:
         return list(self._rig().fault_log.entries)
+
+
+def _set_done(fut: asyncio.Future[None]) -> None:
+    if not fut.done():
+        fut.set_result(None)
 
 
 class MasterProcess:

@@ -81,6 +81,7 @@ class PortLog:
     def __init__(self, name: str, now: Callable[[], float] = time.monotonic,
                  baud: int = 9600) -> None:
         self.name = name  # "com1" | "com2"
+        self.path = ""  # the port, once a rig serves it
         self.label = name.upper()
         self.now = now
         self.t_byte = icd.t_byte(baud)
