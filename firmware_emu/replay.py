@@ -121,7 +121,7 @@ class ReplayRunner:
             self.done.set()
 
 
-def replay_can(path: str, send: Callable[[object], None], skip_ids: Iterable[int] = (),
+def replay_can(path: str, send: Callable[..., object], skip_ids: Iterable[int] = (),
                realtime: bool = True) -> int:
     """Send every frame of a python-can log (``can.LogReader``: .log, .asc, .blf, ...) whose
     id is not in ``skip_ids`` through ``send``, at the recorded timing

@@ -279,8 +279,8 @@ def flcao_rules() -> list[tuple[tuple[str, ...], tuple[float, float]]]:
     level = {"VS": "B", "S": "M", "B": "S"}
     for p, lv in level.items():
         for a in IR_ANGLE:
-            vl, vr = (IR_SPEED[min(IR_SPEED.index(s), 4)] for s in nav[(lv, a)])  # at most B
-            rules.append(((p, a, "F", "F", "F", "F"), (IR_SPEED_PCT[vl], IR_SPEED_PCT[vr])))
+            sl, sr = (IR_SPEED[min(IR_SPEED.index(s), 4)] for s in nav[(lv, a)])  # at most B
+            rules.append(((p, a, "F", "F", "F", "F"), (IR_SPEED_PCT[sl], IR_SPEED_PCT[sr])))
     # an obstacle on the left (S1, S2) turns the robot right: V_L > V_R; the turn is
     # gentler when the goal lies on the side we turn to (POS: the goal is to the right)
     for g in range(4):

@@ -228,7 +228,7 @@ class ChoomuangFLC:
         return self.right.defuzz_scalar(mu_d, mu_th), self.left.defuzz_scalar(mu_d, mu_th)
 
     def __call__(self, theta_error_deg: np.ndarray | float, d_error_m: np.ndarray | float
-                 ) -> tuple[np.ndarray, np.ndarray]:
+                 ) -> tuple[np.ndarray | np.float64, np.ndarray | np.float64]:
         if (isinstance(theta_error_deg, float | int) and isinstance(d_error_m, float | int)
                 or np.ndim(theta_error_deg) == 0 and np.ndim(d_error_m) == 0):
             right, left = self.scalar(float(theta_error_deg), float(d_error_m))

@@ -56,7 +56,7 @@ def _validate(rules: Sequence[Rule], banks: Sequence[SetBank], outputs: Sequence
             if rule.consequent not in outputs:
                 raise ConfigError(f"{name}: rule IF {text} THEN {rule.consequent}: output set "
                                   f"{rule.consequent!r} is not defined")
-            out[r] = list(outputs).index(rule.consequent)
+            out[r] = list(outputs).index(str(rule.consequent))
     return np.where(used, idx, -1), out
 
 

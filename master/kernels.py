@@ -24,7 +24,7 @@ try:
         raise ImportError("HIL_NO_JIT is set")
     from numba import njit
 except ImportError:  # pragma: no cover - numba is a dependency; this is the escape hatch
-    def njit(*_args, **_kwargs):  # noqa: ANN002, ANN003, ANN201
+    def njit(*_args, **_kwargs):  # type: ignore[no-redef]  # noqa: ANN002, ANN003, ANN201
         return lambda fn: fn
 
 

@@ -216,10 +216,10 @@ class Master:
         self.ekf: PaperEKF | None = None
         # telemetry: CSV text on a stream, or (a list) rows of values for an in-process
         # consumer (the experiments), which then need not format and parse back the text
-        self._rows: list[list] | None = cfg.telemetry if isinstance(cfg.telemetry,
-                                                                    list) else None
+        self._rows: list[Any] | None = cfg.telemetry if isinstance(cfg.telemetry,
+                                                                   list) else None
         self._writer = (csv.writer(cfg.telemetry) if cfg.telemetry is not None
-                        and self._rows is None else None)
+                        and not isinstance(cfg.telemetry, list) else None)
         self.stop_requested = asyncio.Event()
         self.stop_sent = False
         self._seq = 0
@@ -527,13 +527,14 @@ class Master:
 
     def _telemetry(self, c: _Cycle) -> None:
         """One row: the cycle's estimates, measurements, command and link state."""
-        o, e = self.odo.x.tolist(), self.ekf.x.tolist()  # type: ignore[union-attr]
+        assert self.odo is not None and self.ekf is not None and c.next_cmd is not None
+        (ox, oy, oth), (ex, ey, eth) = self.odo.x.tolist(), self.ekf.x.tolist()
         r1, r2, cmd, ob = c.r1, c.r2, c.next_cmd, c.ob
         avoiding = self.avoid.active if self.ctrl.steered_by_master_avoidance else \
             self.ctrl.avoiding
         row = TelemetryRow(
-            c.t_k, c.k, *o, *e, c.mx, c.my, c.mth, c.dgoal, c.theta_err, c.vr, c.vl, cmd.seq,
-            cmd.dir1, cmd.dir2, cmd.brake, cmd.pwm1, cmd.pwm2, c.ms1, c.ms2,
+            c.t_k, c.k, ox, oy, oth, ex, ey, eth, c.mx, c.my, c.mth, c.dgoal, c.theta_err, c.vr,
+            c.vl, cmd.seq, cmd.dir1, cmd.dir2, cmd.brake, cmd.pwm1, cmd.pwm2, c.ms1, c.ms2,
             int(r1 is not None), int(r2 is not None), r1.wdt if r1 else None,
             r1.cerr if r1 else None, r2.hdg_invalid if r2 else None,
             r2.pos_lost if r2 else None, int(bool(self._down_since)), int(avoiding),

@@ -30,7 +30,7 @@ try:
 except ImportError:  # pragma: no cover - numba is a dependency; this is the escape hatch
     COMPILED = False
 
-    def njit(*_args: Any, **_kwargs: Any) -> Callable[[Callable], Callable]:
+    def njit(*_args: Any, **_kwargs: Any) -> Callable[[Callable], Callable]:  # type: ignore[no-redef]
         return lambda fn: fn
 
 

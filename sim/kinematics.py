@@ -19,6 +19,8 @@ not change a single bit of the result.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 
@@ -59,8 +61,9 @@ def running(start: np.ndarray, incr: np.ndarray) -> np.ndarray:
     return np.cumsum(a, axis=-1)
 
 
-def arcs(x0: np.ndarray, y0: np.ndarray, th0: np.ndarray, d_left: np.ndarray,
-         d_right: np.ndarray, track: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def arcs(x0: Any, y0: Any, th0: Any, d_left: np.ndarray, d_right: np.ndarray, track: Any
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # x0, y0, th0, track: arrays of shape (...) or numpy scalars (the scalar engine)
     """Poses after each step from wheel ground travel per step, shape (..., K)."""
     dD = 0.5 * (d_left + d_right)
     dth = (d_right - d_left) / track[..., None]

@@ -323,7 +323,8 @@ def _cross_checks(data: dict[str, Any], source: str) -> None:
     world = World.build(data["obstacles"])
     st = r["start"]
     if not world.empty:
-        clear, who = world.clearance([st["x_m"]], [st["y_m"]])
+        import numpy as np
+        clear, who = world.clearance(np.array([st["x_m"]]), np.array([st["y_m"]]))
         if clear[0] < radius:
             raise ConfigError(
                 f"the robot (radius {radius:.3f} m) starts inside or touching obstacle "

@@ -16,7 +16,6 @@ forward, y left.  Wheel speeds are surface speeds, + drives the robot forward
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -301,7 +300,8 @@ class Simulator:
             my = np.where(lost, 0.0, my)
             self.pos_acc = np.array([running(self.pos_acc[0], mx)[-1],
                                      running(self.pos_acc[1], my)[-1]])
-        self._pos_lost_now = bool(lost[-1]) if np.ndim(lost) else bool(lost)
+        lost = np.asarray(lost)
+        self._pos_lost_now = bool(lost[-1]) if lost.ndim else bool(lost)
         # collisions
         self._contacts(k0, seg_path, xs, ys)
         # truth log
@@ -317,8 +317,7 @@ class Simulator:
         self._sample_in(k0 + 1, end, xs, ys, ths)
         self.k = end
 
-    def _contacts(self, k0: int, seg_path_m: float, xs: Sequence[float],
-                  ys: Sequence[float]) -> None:
+    def _contacts(self, k0: int, seg_path_m: float, xs: np.ndarray, ys: np.ndarray) -> None:
         """Collision events for the steps k0+1.. at poses xs, ys (``seg_path_m``: the
         distance travelled over them).
 
@@ -439,8 +438,8 @@ class Simulator:
         return any(name == what and a <= tk < b for name, a, b in self.windows)
 
     # -- sensors ---------------------------------------------------------------------
-    def _sample_in(self, k0: int, k1: int, xs: Sequence[float], ys: Sequence[float],
-                   ths: Sequence[float]) -> None:
+    def _sample_in(self, k0: int, k1: int, xs: np.ndarray, ys: np.ndarray,
+                   ths: np.ndarray) -> None:
         """Each sensor's latest sample in steps k0..k1 (only the latest can be read; every
         sample's noise is indexed by its sample number, so skipping is exact)."""
         if self._gyro_on:  # only the gyro looks back at the heading

@@ -25,7 +25,7 @@ import os
 import selectors
 import time
 from collections import deque
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Sequence
 from typing import TYPE_CHECKING, Any, TypeVar
 
 T = TypeVar("T")
@@ -290,7 +290,7 @@ class Waker:
         return deadline is not None and loop.time() >= deadline
 
 
-async def cancel_and_wait(tasks: list[asyncio.Task[Any]]) -> None:
+async def cancel_and_wait(tasks: Sequence[asyncio.Future[Any]]) -> None:
     """Cancel tasks and wait for them to finish, whatever they raise."""
     for t in tasks:
         t.cancel()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import timeit
 from typing import Any
 
@@ -19,9 +20,10 @@ def samples() -> list[tuple[FrameCodec, dict[str, Any]]]:
                         "enc2": 10}),
     ]
     st = {"pos_lost": False, "hdg_invalid": False}
-    fields = {0xC1: {"hdg": 900, "x": 1000, "y": -2, "stat": st}, 0xC2: {"hdg": 3599, "stat": st},
-              0xC3: {"x": -32768, "y": 32767, "stat": st}, 0xC4: {"stat": st},
-              0xC5: {"major": 1, "minor": 0}, 0xCF: {"byte": 0x3F}}
+    fields: dict[int, dict[str, Any]] = {
+        0xC1: {"hdg": 900, "x": 1000, "y": -2, "stat": st}, 0xC2: {"hdg": 3599, "stat": st},
+        0xC3: {"x": -32768, "y": 32767, "stat": st}, 0xC4: {"stat": st},
+        0xC5: {"major": 1, "minor": 0}, 0xCF: {"byte": 0x3F}}
     out += [(board2.CODECS[h], f) for h, f in fields.items()]
     return out
 
@@ -32,14 +34,14 @@ def measure(number: int) -> dict[str, dict[str, dict[str, float]]]:
     for codec, fields in samples():
         raw = codec.build_fields(fields)
         for form in FrameCodec.FORMS:
-            b = min(timeit.repeat(lambda f=form, k=codec, v=fields: k.build_fields(v, f),
+            b = min(timeit.repeat(functools.partial(codec.build_fields, fields, form),
                                   number=number, repeat=3)) / number * 1e6
-            p = min(timeit.repeat(lambda f=form, k=codec, r=raw: k.parse_fields(r, f),
+            p = min(timeit.repeat(functools.partial(codec.parse_fields, raw, form),
                                   number=number, repeat=3)) / number * 1e6
             res[form]["build"][codec.name] = round(b, 2)
             res[form]["parse"][codec.name] = round(p, 2)
         # the decoders' form: CHK already checked by the deframer, the body only
-        p = min(timeit.repeat(lambda k=codec, r=raw: k.parse_fields(r, verify=False),
+        p = min(timeit.repeat(functools.partial(codec.parse_fields, raw, verify=False),
                               number=number, repeat=3)) / number * 1e6
         res.setdefault("decoder", {"parse": {}})["parse"][codec.name] = round(p, 2)
     return res

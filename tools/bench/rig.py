@@ -47,7 +47,7 @@ def poll(com1: str, com2: str, seconds: float, progress: bool, busy: bool = True
         t_req = time.monotonic()
         os.write(f1, STOP)
         os.write(f2, b"A")
-        got = {f1: [], f2: []}
+        got: dict[int, list[float]] = {f1: [], f2: []}
         want = {f1: 7, f2: 9}
         while time.monotonic() < t_req + 0.02 and any(len(got[f]) < want[f] for f in got):
             if not busy:

@@ -173,6 +173,7 @@ def run_main(args: argparse.Namespace) -> int:
                                         (*ln["from_m"], *ln["to_m"]) if ln else None),
                           rig.port("PC104"))
             res = await m.run()
+            assert rig.sim is not None
             rig.sim.advance_to(rig.clock.now() - rig.t0)
             return res, rig
         finally:

@@ -19,6 +19,7 @@ import os
 import signal
 import sys
 from pathlib import Path
+from typing import Any
 
 from firmware_emu.replay import ReplayRunner, exchanges, replay_can
 from protocols.capture import CaptureError, read_pcapng
@@ -112,7 +113,8 @@ async def serve(args: argparse.Namespace, per_port: dict) -> int:  # noqa: ANN00
         all_done = asyncio.ensure_future(asyncio.gather(*(r.done.wait()
                                                           for r in runners.values())))
         stopper = asyncio.ensure_future(stop.wait())
-        await asyncio.wait([all_done, stopper], return_when=asyncio.FIRST_COMPLETED)
+        both: list[asyncio.Future[Any]] = [all_done, stopper]
+        await asyncio.wait(both, return_when=asyncio.FIRST_COMPLETED)
         if all_done.done():
             await asyncio.wait([stopper], timeout=1.0)  # let the last answers go out
         for f in (all_done, stopper):

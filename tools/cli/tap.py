@@ -19,6 +19,7 @@ import os
 import signal
 import sys
 from pathlib import Path
+from typing import Any
 
 from protocols.capture import Packet, format_packet
 from protocols.errors import ConfigError, LinkError
@@ -93,7 +94,7 @@ async def tap(args: argparse.Namespace, ports: dict[str, str]) -> int:
     status = StatusLine(taps, args.status)
     for tp in taps:
         tp.start()
-    tasks = [asyncio.ensure_future(tp.watch()) for tp in taps]
+    tasks: list[asyncio.Future[Any]] = [asyncio.ensure_future(tp.watch()) for tp in taps]
     if args.status > 0:
         tasks.append(asyncio.ensure_future(status.run()))
     try:

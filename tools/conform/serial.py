@@ -23,6 +23,7 @@ import serial
 from protocols import board1, board2, icd
 from protocols.board1 import Command
 from protocols.errors import LinkError
+from protocols.numeric import unwrap16
 
 # -- budgets (seconds), with the tolerances measured on the dev machine -------------------
 LATENCY_TOL_S = 0.0005  # pty + reader latency on top of the contract (measured 0.2-0.3 ms)
@@ -322,8 +323,9 @@ def directions(c: Conformance):
         time.sleep(0.015)
     r1 = c.stop()
     a = parse2(c.com2.exchange(b"A", 9)[0])
-    d1 = board1.unwrap16(r0.enc1, r1.enc1)
-    d2 = board1.unwrap16(r0.enc2, r1.enc2)
+    d1 = unwrap16(r0.enc1, r1.enc1)
+    d2 = unwrap16(r0.enc2, r1.enc2)
+    assert a.x is not None and a.y is not None
     ok = d1 < 0 < d2 and a.x > 100 and abs(a.y) < a.x
     return ok, f"forward: ENC1 {d1:+d}, ENC2 {d2:+d}, X {a.x:+d}, Y {a.y:+d}", \
         "ENC1 down, ENC2 up, X grows facing east", ""
@@ -358,12 +360,14 @@ def zero2(c: Conformance):
     time.sleep(0.3)  # let the robot come to rest
     c.com2.exchange(b"Z", 3)
     p = parse2(c.com2.exchange(b"P", 7)[0])
+    assert p.x is not None and p.y is not None
     ok = abs(p.x) <= 2 and abs(p.y) <= 2
     return ok, f"X, Y after 'Z': {p.x}, {p.y}", "0, 0 (robot standing)", ""
 
 
 def heading(c: Conformance):
     a = parse2(c.com2.exchange(b"A", 9)[0])
+    assert a.hdg is not None
     ok = abs(((a.hdg - 900) + 1800) % 3600 - 1800) < 100
     return ok, f"HDG {a.hdg}", "about 900 (the default scenario faces east)", ""
 

@@ -113,7 +113,7 @@ def table5_report(results: list[dict[str, Any]], out: Path) -> Report:
              "ours odometry mm | ours EKF mm |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     agg: dict[str, list[float]] = {k: [] for k in ("ox", "ex", "oy", "ey", "om", "em")}
-    paper = {"fx": [], "ex": []}
+    paper: dict[str, list[float]] = {"fx": [], "ex": []}
     for m in (1, 2, 3):
         runs = [r for r in ok if r["group"] == f"map{m}"]
         for j, (t, act, tx, ty, fx, fy, ex, ey) in enumerate(TABLE5[m]):

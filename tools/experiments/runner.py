@@ -126,6 +126,7 @@ def run_can(case: Case) -> dict[str, Any]:
     w0 = time.perf_counter()
     res, rig = run_can_virtual(sc, seed=case.seed, virtual=not case.real_time, **opts)
     wall = time.perf_counter() - w0
+    assert rig.sim is not None
     truth = np.array(rig.sim.truth)
     L = sc.data["robot"]["mass_centre_offset_m"]
     x0, y0, _ = sc.start

@@ -17,6 +17,7 @@ from firmware_emu.rig import Rig, RigConfig
 from master.controllers import CONTROLLERS, RobotParams
 from master.program import Master, MasterResult
 from protocols.link import SerialTransport, run
+from protocols.link.transport import Transport
 from sim import Scenario
 from tools.harness.config import master_config_for
 from tools.harness.schedule import Fault, schedule
@@ -65,6 +66,8 @@ async def _closed_loop(scenario: Scenario, seed: int | None, faults: dict[str, P
     if plan:
         schedule(rig, plan)
     opened: list[SerialTransport] = []
+    com1: Transport
+    com2: Transport
     try:
         if transport == "memory":
             com1, com2 = rig.user_ends["com1"], rig.user_ends["com2"]

@@ -11,6 +11,7 @@ from master.vision import NoVision, SocketVision
 from protocols.errors import LinkError
 from protocols.link import SerialTransport
 from protocols.link.capture import CaptureFile, CapturingTransport
+from protocols.link.transport import Transport
 from tools.process import frozen_heap
 
 
@@ -21,11 +22,11 @@ async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None
     not; nothing has moved."""
     capture = CaptureFile(pcap) if pcap else None
     try:
-        t1 = SerialTransport(com1, baud)
+        t1: Transport = SerialTransport(com1, baud)
     except LinkError as e:
         raise MasterError(f"--com1: {e}") from None
     try:
-        t2 = SerialTransport(com2, baud)
+        t2: Transport = SerialTransport(com2, baud)
     except LinkError as e:
         t1.close()
         raise MasterError(f"--com2: {e}") from None

@@ -25,7 +25,9 @@ class SimVision:
     def latest(self) -> np.ndarray:
         """The latest frame's points; the same array until the camera takes a new frame
         (15 Hz, read at 50 Hz: the master need not look at an unchanged frame twice)."""
-        pts = self.rig.sim.read.stereo
+        sim = self.rig.sim
+        assert sim is not None, "the rig has started"
+        pts = sim.read.stereo
         if pts is not self._frame:
             self._frame = pts
             self._points = (np.zeros((1, 3)) if len(pts) == 0  # the paper's (0, 0, 0)
@@ -46,4 +48,6 @@ class SimIR:
         self.rig = rig
 
     def latest(self) -> np.ndarray:
-        return np.asarray(self.rig.sim.read.ir, dtype=float)
+        sim = self.rig.sim
+        assert sim is not None, "the rig has started"
+        return np.asarray(sim.read.ir, dtype=float)
