@@ -4,7 +4,7 @@ A controller turns an :class:`Observation` (the EKF estimate, the goal, the
 nearest camera obstacle, the IR ranges where the robot has them) into wheel
 speeds in % of the top speed, robot-forward for both wheels; the master mirrors
 the left one into motor terms.  Every fuzzy controller runs on the one engine of
-``master.fuzzy_engine``.
+``master.fuzzy``.
 
 Known names (``CONTROLLERS``):
 
@@ -33,8 +33,7 @@ from protocols.errors import ConfigError
 from protocols.numeric import wrap_pi
 
 from .avoidance import Obstacle
-from .fuzzy import MF, ChoomuangFLC, left, right, tri
-from .fuzzy_engine import IntervalType2, Rule, Sugeno
+from .fuzzy import MF, ChoomuangFLC, IntervalType2, Rule, Sugeno, left, right, tri
 
 
 @dataclass

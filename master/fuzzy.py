@@ -1,10 +1,25 @@
-"""A small vectorised fuzzy inference engine and the Choomuang controller (section 4.3).
+"""The one fuzzy engine of every controller, and the Choomuang controller (section 4.3).
 
-Membership functions are triangles and shoulders given by breakpoints; rules
-combine their antecedents with min; the Choomuang paper's defuzzifier is the
-weighted average of eq. (23), v = sum_i c_i w_i / sum_i w_i, with c_i the
-centre of rule i's output set and w_i its firing strength.  Inputs may be
-arrays: every operation is numpy, so a grid of inputs is one call.
+Membership functions are triangles, shoulders and trapezoids given by breakpoints
+(``MF``; ``SetBank`` evaluates a whole input's sets at once).  Rules AND their
+antecedents with min.  Inputs are arrays of any shape: every step is numpy, so a grid of
+inputs is one call.
+
+* ``Mamdani``: clip each output set by its rules' strength, aggregate with max,
+  defuzzify by the exact centroid of the piecewise-linear aggregate (the integral
+  scikit-fuzzy computes), or by the weighted average of set centres,
+  v = sum_i c_i w_i / sum_i w_i (Choomuang eq. 23), which needs only the centres and has
+  a plain-Python path for one input (``scalar``: the control cycle's call).
+* ``rule_table``: a two-input rule table (rows x columns of output set names), read
+  into a weighted ``Mamdani``; Choomuang's tables 3 and 4 are two of them.
+* ``Sugeno``: constant or linear consequents, weighted average of rule outputs.
+* ``IntervalType2``: every set has an upper and a lower membership function
+  (the footprint of uncertainty: the type-1 set's breakpoints widened and
+  narrowed by ``fou`` times its width); a rule fires in [lower, upper]; the
+  type reduction is Karnik-Mendel over the rule consequent centres, the
+  output the centre of [y_l, y_r].
+
+A rule naming an undefined input or set is refused at load, the rule named.
 """
 
 from __future__ import annotations
@@ -113,68 +128,278 @@ class SetBank:
         return np.clip(np.minimum(up, down), 0.0, 1.0)
 
 
-class RuleTable:
-    """A two-input rule table: rows are sets of input 1, columns sets of input 2, each cell
-    names an output set.  Undefined sets are refused at load with the rule named."""
+@dataclass(frozen=True)
+class Rule:
+    antecedents: tuple[str, ...]  # one set name per input, or "*" for "any"
+    consequent: object  # an output set name (Mamdani, IT2) or coefficients (Sugeno)
 
-    def __init__(self, name: str, rows: Mapping[str, MF], cols: Mapping[str, MF],
-                 outputs: Mapping[str, float], table: Mapping[str, Sequence[str]],
-                 col_order: Sequence[str]) -> None:
+
+def _validate(rules: Sequence[Rule], banks: Sequence[SetBank], outputs: Sequence[str] | None,
+              name: str) -> tuple[np.ndarray, np.ndarray]:
+    idx = np.zeros((len(rules), len(banks)), dtype=int)
+    used = np.zeros((len(rules), len(banks)), dtype=bool)
+    out = np.zeros(len(rules), dtype=int)
+    for r, rule in enumerate(rules):
+        text = " AND ".join(rule.antecedents)
+        if len(rule.antecedents) != len(banks):
+            raise ConfigError(f"{name}: rule IF {text}: {len(rule.antecedents)} antecedents "
+                              f"for {len(banks)} inputs")
+        for i, (s, bank) in enumerate(zip(rule.antecedents, banks, strict=True)):
+            if s == "*":
+                continue
+            if s not in bank.names:
+                raise ConfigError(f"{name}: rule IF {text} THEN {rule.consequent}: input {i} "
+                                  f"has no set {s!r} (sets: {', '.join(bank.names)})")
+            idx[r, i] = bank.names.index(s)
+            used[r, i] = True
+        if outputs is not None:
+            if rule.consequent not in outputs:
+                raise ConfigError(f"{name}: rule IF {text} THEN {rule.consequent}: output set "
+                                  f"{rule.consequent!r} is not defined")
+            out[r] = list(outputs).index(str(rule.consequent))
+    return np.where(used, idx, -1), out
+
+
+def _strengths(mus: Sequence[np.ndarray], idx: np.ndarray) -> np.ndarray:
+    """min over each rule's antecedents: (n_rules, *x.shape)."""
+    w = None
+    for i, mu in enumerate(mus):
+        col = idx[:, i]
+        term = np.where((col >= 0)[(...,) + (None,) * (mu.ndim - 1)], mu[np.maximum(col, 0)],
+                        1.0)
+        w = term if w is None else np.minimum(w, term)
+    assert w is not None
+    return w
+
+
+def centroid(universe: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """Exact centroid of the piecewise-linear membership ``mu`` (..., U) over ``universe``."""
+    x1, x2 = universe[:-1], universe[1:]
+    y1, y2 = mu[..., :-1], mu[..., 1:]
+    h = x2 - x1
+    area = 0.5 * h * (y1 + y2)
+    moment = h / 6.0 * (y1 * (2 * x1 + x2) + y2 * (x1 + 2 * x2))
+    a = area.sum(axis=-1)
+    return moment.sum(axis=-1) / np.maximum(a, np.finfo(float).eps)
+
+
+class Mamdani:
+    def __init__(self, name: str, inputs: Sequence[Mapping[str, MF]],
+                 output: Mapping[str, MF] | None, rules: Sequence[Rule],
+                 universe: np.ndarray | None = None, defuzz: str = "centroid",
+                 centres: Mapping[str, float] | None = None, no_rule: float = np.nan) -> None:
+        """``centres``: the output set centres for ``defuzz="weighted"`` (default: each set's
+        centroid on the universe); with them, ``output`` and ``universe`` may be None.
+        ``no_rule``: the output where no rule fires."""
+        if defuzz not in ("centroid", "weighted"):
+            raise ConfigError(f"{name}: defuzzifier {defuzz!r}: centroid or weighted")
+        if output is None and (defuzz != "weighted" or centres is None):
+            raise ConfigError(f"{name}: without output sets, defuzz='weighted' with centres")
         self.name = name
-        self.rows, self.cols, self.outputs = dict(rows), dict(cols), dict(outputs)
-        self.col_order = list(col_order)
-        for c in self.col_order:
-            if c not in self.cols:
-                raise ConfigError(f"rule base {name}: column set {c!r} is not defined")
-        self.rules: list[tuple[str, str, str]] = []
-        for r, cells in table.items():
-            if r not in self.rows:
-                raise ConfigError(f"rule base {name}: row set {r!r} is not defined")
-            if len(cells) != len(self.col_order):
-                raise ConfigError(f"rule base {name}: row {r} has {len(cells)} cells, "
-                                  f"expected {len(self.col_order)}")
-            for c, out in zip(self.col_order, cells, strict=True):
-                if out not in self.outputs:
-                    raise ConfigError(f"rule base {name}: rule IF {r} AND {c} THEN {out}: "
-                                      f"output set {out!r} is not defined")
-                self.rules.append((r, c, out))
-        self._centres = np.array([self.outputs[o] for _, _, o in self.rules])
-        self.row_bank, self.col_bank = SetBank(self.rows), SetBank(self.cols)
-        self._ri = np.array([self.row_bank.names.index(r) for r, _, _ in self.rules])
-        self._ci = np.array([self.col_bank.names.index(c) for _, c, _ in self.rules])
-        self._py_rules = list(zip(self._ri.tolist(), self._ci.tolist(), self._centres.tolist(),
-                                  strict=True))
-        # the rules by antecedent pair, for the scalar path (rules are in row-major order)
-        self._by_row: dict[int, list[tuple[int, float]]] = {}
-        for ri, ci, centre in self._py_rules:
-            self._by_row.setdefault(ri, []).append((ci, centre))
+        self.banks = [SetBank(m) for m in inputs]
+        self.out_names = list(output if output is not None else centres or {})
+        self.idx, self.out = _validate(rules, self.banks, self.out_names, name)
+        self.defuzz = defuzz
+        self.no_rule = no_rule
+        if output is not None:
+            self.universe = np.asarray(universe, dtype=float)
+            self.out_mu = np.stack([output[n](self.universe) for n in self.out_names])
+        if centres:
+            self.out_centre = np.array([centres[n] for n in self.out_names])
+        else:
+            self.out_centre = np.array([float(centroid(self.universe, m)) for m in self.out_mu])
+        # the scalar path (weighted): rules grouped by their first antecedent's set, each
+        # with the others' set indices and its centre, in rule order
+        rule_centres = self.out_centre[self.out].tolist()
+        self._by_first: dict[int, list[tuple[tuple[int, ...], float]]] = {}
+        self._pairs: dict[int, list[tuple[int, float]]] = {}  # the same for two inputs
+        for r, row in enumerate(self.idx.tolist()):
+            self._by_first.setdefault(row[0], []).append((tuple(row[1:]), rule_centres[r]))
+            if len(row) == 2:
+                self._pairs.setdefault(row[0], []).append((row[1], rule_centres[r]))
 
-    def defuzz_scalar(self, mu_row: list[float], mu_col: list[float]) -> float:
-        """``defuzz(strengths(...))`` for one input pair, in plain Python (eq. 23).  Only
-        the rules whose two antecedents both fire are summed, in rule order: the others
-        add exact zeros (of 28 rules, one input pair fires four at most)."""
+    def strengths(self, *xs: np.ndarray) -> np.ndarray:
+        return _strengths([b(x) for b, x in zip(self.banks, xs, strict=True)], self.idx)
+
+    def scalar(self, *mus: list[float]) -> float:
+        """The weighted output for one input, from its memberships (``SetBank.scalar`` of
+        each input), in plain Python: only the rules whose antecedents all fire are
+        summed, in rule order (the others add exact zeros).  Every antecedent is named
+        (no ``*``): the tables of eq. 23 are full."""
         num = den = 0.0
-        for ri, row in self._by_row.items():
-            a = mu_row[ri]
+        if len(mus) == 2:  # the tables of eq. 23: a loop without the inner zip (3.7x)
+            first, second = mus
+            for i0, pairs in self._pairs.items():
+                a = first[i0]
+                if a <= 0.0:
+                    continue
+                for i1, centre in pairs:
+                    b = second[i1]
+                    if b <= 0.0:
+                        continue
+                    w = a if a < b else b
+                    num += centre * w
+                    den += w
+            return num / den if den > 0 else self.no_rule
+        first, rest = mus[0], mus[1:]
+        for i0, rules in self._by_first.items():
+            a = first[i0]
             if a <= 0.0:
                 continue
-            for ci, centre in row:
-                b = mu_col[ci]
-                if b <= 0.0:
+            for others, centre in rules:
+                w = a
+                for mu, i in zip(rest, others, strict=True):
+                    b = mu[i]
+                    if b < w:
+                        w = b
+                if w <= 0.0:
                     continue
-                w = a if a < b else b
                 num += centre * w
                 den += w
-        return num / den if den > 0 else 0.0
+        return num / den if den > 0 else self.no_rule
 
-    def strengths(self, mu_row: np.ndarray, mu_col: np.ndarray) -> np.ndarray:
-        """Firing strength of every rule (min of its two antecedents): (n_rules, ...)."""
-        return np.minimum(mu_row[self._ri], mu_col[self._ci])
-
-    def defuzz(self, w: np.ndarray) -> np.ndarray:
+    def weighted(self, w: np.ndarray) -> np.ndarray:
+        """Eq. 23 from the rule strengths ``w`` (R, ...)."""
         den = w.sum(axis=0)
-        num = np.tensordot(self._centres, w, axes=1)
-        return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+        num = np.tensordot(self.out_centre[self.out], w, axes=1)
+        return np.where(den > 0, num / np.where(den > 0, den, 1.0), self.no_rule)
+
+    def __call__(self, *xs: np.ndarray) -> np.ndarray:
+        w = self.strengths(*xs)  # (R, *shape)
+        if self.defuzz == "weighted":
+            return self.weighted(w)
+        shape = w.shape[1:]
+        wf = w.reshape(len(self.out), -1)  # (R, N)
+        # max_r min(w_r, mu_o) = min(max_r w_r, mu_o): clip each output set once, by the
+        # strongest of its rules
+        w_set = np.zeros((len(self.out_names), wf.shape[1]))
+        np.maximum.at(w_set, self.out, wf)
+        agg = np.minimum(w_set[:, :, None], self.out_mu[:, None, :]).max(axis=0)  # (N, U)
+        return centroid(self.universe, agg).reshape(shape)
+
+
+def rule_table(name: str, rows: Mapping[str, MF], cols: Mapping[str, MF],
+               centres: Mapping[str, float], table: Mapping[str, Sequence[str]],
+               col_order: Sequence[str]) -> Mamdani:
+    """A two-input rule table: rows are sets of input 1, columns sets of input 2, each cell
+    names an output set; read into a ``Mamdani`` with eq. 23's weighted average (0 where
+    no rule fires).  Undefined sets are refused at load with the rule named."""
+    for c in col_order:
+        if c not in cols:
+            raise ConfigError(f"rule base {name}: column set {c!r} is not defined")
+    rules = []
+    for r, cells in table.items():
+        if r not in rows:
+            raise ConfigError(f"rule base {name}: row set {r!r} is not defined")
+        if len(cells) != len(col_order):
+            raise ConfigError(f"rule base {name}: row {r} has {len(cells)} cells, "
+                              f"expected {len(col_order)}")
+        rules += [Rule((r, c), out) for c, out in zip(col_order, cells, strict=True)]
+    return Mamdani(f"rule base {name}", [rows, cols], None, rules, defuzz="weighted",
+                   centres=centres, no_rule=0.0)
+
+
+class Sugeno:
+    """Consequents: a constant, or coefficients (c_1 .. c_n, bias) of a linear function."""
+
+    def __init__(self, name: str, inputs: Sequence[Mapping[str, MF]], rules: Sequence[Rule]
+                 ) -> None:
+        self.name = name
+        self.banks = [SetBank(m) for m in inputs]
+        self.idx, _ = _validate(rules, self.banks, None, name)
+        n = len(self.banks)
+        coeffs = []
+        for rule in rules:
+            c = np.atleast_1d(np.asarray(rule.consequent, dtype=float))
+            if c.size == 1:
+                c = np.concatenate([np.zeros(n), c])
+            if c.size != n + 1:
+                raise ConfigError(f"{name}: rule IF {' AND '.join(rule.antecedents)}: a linear "
+                                  f"consequent needs {n + 1} coefficients, got {c.size}")
+            coeffs.append(c)
+        self.coeffs = np.stack(coeffs)  # (R, n+1)
+
+    def __call__(self, *xs: np.ndarray) -> np.ndarray:
+        xs = tuple(np.asarray(x, dtype=float) for x in xs)
+        w = _strengths([b(x) for b, x in zip(self.banks, xs, strict=True)], self.idx)
+        z = self.coeffs[:, -1].reshape((-1,) + (1,) * xs[0].ndim) + sum(
+            self.coeffs[:, i].reshape((-1,) + (1,) * x.ndim) * x for i, x in enumerate(xs))
+        den = w.sum(axis=0)
+        return np.where(den > 0, (w * z).sum(axis=0) / np.where(den > 0, den, 1.0), np.nan)
+
+
+def blur(mf: MF, fou: float) -> tuple[MF, MF]:
+    """Upper and lower membership functions of an interval set around ``mf``."""
+    a, b, c, d = mf.trapezoid()
+    finite = [p for p in (a, b, c, d) if np.isfinite(p)]
+    width = max(finite) - min(finite)  # a shoulder's span is its finite breakpoints'
+    s = fou * width / 2
+    up = MF("trap", (a - s, b, c, d + s))
+    lo = MF("trap", (a + s, b, c, d - s)) if (b - a) > 2 * s and (d - c) > 2 * s else \
+        MF("trap", (a + s, max(a + s, b), min(c, d - s), d - s))
+    return up, lo
+
+
+class _TrapBank(SetBank):
+    def __init__(self, traps: Mapping[str, tuple[float, float, float, float]]) -> None:
+        self.names = list(traps)
+        t = np.array([traps[n] for n in self.names], dtype=float)
+        self.a, self.b, self.c, self.d = (t[:, i] for i in range(4))
+        with np.errstate(invalid="ignore"):
+            self.rise = np.where(self.b > self.a, self.b - self.a, 1.0)
+            self.fall = np.where(self.d > self.c, self.d - self.c, 1.0)
+        self.has_rise = np.isfinite(self.a) & (self.b > self.a)
+        self.has_fall = np.isfinite(self.d) & (self.d > self.c)
+
+
+def km(c: np.ndarray, w_lo: np.ndarray, w_up: np.ndarray, max_iter: int = 50
+       ) -> tuple[np.ndarray, np.ndarray]:
+    """Karnik-Mendel type reduction.  ``c`` (R,) rule centres; ``w_lo``, ``w_up`` (R, N).
+    Returns y_l, y_r (N,), iterating the switch point to its fixed point."""
+    order = np.argsort(c)
+    c = c[order]
+    lo, up = w_lo[order], w_up[order]
+    n = lo.shape[1]
+    out = []
+    for left in (True, False):
+        w = (lo + up) / 2
+        y = (c[:, None] * w).sum(0) / np.maximum(w.sum(0), 1e-300)
+        for _ in range(max_iter):
+            below = c[:, None] <= y[None, :]
+            w = np.where(below, up, lo) if left else np.where(below, lo, up)
+            y_new = (c[:, None] * w).sum(0) / np.maximum(w.sum(0), 1e-300)
+            if np.allclose(y_new, y, rtol=0, atol=1e-12):
+                y = y_new
+                break
+            y = y_new
+        out.append(y.reshape(n))
+    return out[0], out[1]
+
+
+class IntervalType2:
+    def __init__(self, name: str, inputs: Sequence[Mapping[str, MF]],
+                 output_centres: Mapping[str, float], rules: Sequence[Rule],
+                 fou: float = 0.2) -> None:
+        self.name = name
+        self.fou = fou
+        ups, los = [], []
+        for m in inputs:
+            pairs = {k: blur(v, fou) for k, v in m.items()}
+            ups.append(_TrapBank({k: p[0].trapezoid() for k, p in pairs.items()}))
+            los.append(_TrapBank({k: p[1].trapezoid() for k, p in pairs.items()}))
+        self.up_banks, self.lo_banks = ups, los
+        self.out_names = list(output_centres)
+        self.idx, self.out = _validate(rules, ups, self.out_names, name)
+        self.centres = np.array([output_centres[n] for n in self.out_names])[self.out]
+
+    def __call__(self, *xs: np.ndarray) -> np.ndarray:
+        shape = np.broadcast(*xs).shape
+        xs = tuple(np.broadcast_to(np.asarray(x, dtype=float), shape).ravel() for x in xs)
+        w_up = _strengths([b(x) for b, x in zip(self.up_banks, xs, strict=True)], self.idx)
+        w_lo = _strengths([b(x) for b, x in zip(self.lo_banks, xs, strict=True)], self.idx)
+        w_lo = np.minimum(w_lo, w_up)
+        yl, yr = km(self.centres, w_lo, w_up)
+        return ((yl + yr) / 2).reshape(shape)
 
 
 # -- Choomuang & Afzulpurkar, section 4.3 ---------------------------------------------
@@ -215,17 +440,18 @@ class ChoomuangFLC:
     name = "choomuang"
 
     def __init__(self) -> None:
-        self.right = RuleTable("table 3 (right motor)", DIST_MF, THETA_MF, SPEED_CENTRES,
-                               TABLE3_RIGHT, THETA_SETS)
-        self.left = RuleTable("table 4 (left motor)", DIST_MF, THETA_MF, SPEED_CENTRES,
-                              TABLE4_LEFT, THETA_SETS)
+        self.right = rule_table("table 3 (right motor)", DIST_MF, THETA_MF, SPEED_CENTRES,
+                                TABLE3_RIGHT, THETA_SETS)
+        self.left = rule_table("table 4 (left motor)", DIST_MF, THETA_MF, SPEED_CENTRES,
+                               TABLE4_LEFT, THETA_SETS)
+        self.dist_bank, self.theta_bank = self.right.banks  # both tables read the same sets
 
     def scalar(self, theta_error_deg: float, d_error_m: float) -> tuple[float, float]:
         """One input pair in plain Python (the control cycle's call): (right, left)."""
         th_s = min(max(theta_error_deg, -90.0), 90.0)
         d_s = min(max(d_error_m, 0.0), 5.0)
-        mu_d, mu_th = self.right.row_bank.scalar(d_s), self.right.col_bank.scalar(th_s)
-        return self.right.defuzz_scalar(mu_d, mu_th), self.left.defuzz_scalar(mu_d, mu_th)
+        mu_d, mu_th = self.dist_bank.scalar(d_s), self.theta_bank.scalar(th_s)
+        return self.right.scalar(mu_d, mu_th), self.left.scalar(mu_d, mu_th)
 
     def __call__(self, theta_error_deg: np.ndarray | float, d_error_m: np.ndarray | float
                  ) -> tuple[np.ndarray | np.float64, np.ndarray | np.float64]:
@@ -235,6 +461,5 @@ class ChoomuangFLC:
             return np.float64(right), np.float64(left)
         th = np.clip(theta_error_deg, -90.0, 90.0)
         d = np.clip(d_error_m, 0.0, 5.0)
-        mu_d, mu_th = self.right.row_bank(d), self.right.col_bank(th)  # shared by both tables
-        w = self.right.strengths(mu_d, mu_th)  # same antecedents in both tables
-        return self.right.defuzz(w), self.left.defuzz(w)
+        w = self.right.strengths(d, th)  # the same antecedents in both tables
+        return self.right.weighted(w), self.left.weighted(w)

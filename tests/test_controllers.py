@@ -18,8 +18,7 @@ from master.controllers import (
     ir_nav_table,
     make_controller,
 )
-from master.fuzzy import left, right
-from master.fuzzy_engine import Rule, Sugeno
+from master.fuzzy import Rule, Sugeno, left, right
 from protocols.errors import ConfigError
 from sim import load_scenario
 from tools.harness.closedloop import run_virtual

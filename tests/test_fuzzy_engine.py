@@ -15,11 +15,15 @@ from master.fuzzy import (
     THETA_MF,
     THETA_SETS,
     ChoomuangFLC,
+    IntervalType2,
+    Mamdani,
+    Rule,
+    Sugeno,
+    km,
     left,
     right,
     tri,
 )
-from master.fuzzy_engine import IntervalType2, Mamdani, Rule, Sugeno, km
 from protocols.errors import ConfigError
 
 OUT_MF = {"FSBW": left(-100, -60), "BW": tri(-100, -60, -30), "SLBW": tri(-60, -30, 0),
@@ -183,5 +187,29 @@ def test_set_bank_scalar_is_the_array_form_exactly(x):
     """Each membership from the plain-Python path (which skips the sets whose support
     does not hold x) is the array path's, to the bit, breakpoints included."""
     flc = ChoomuangFLC()
-    for bank in (flc.right.row_bank, flc.right.col_bank):
+    for bank in (flc.dist_bank, flc.theta_bank):
         assert bank.scalar(x) == bank(np.array([x]))[:, 0].tolist()
+
+
+def test_weighted_scalar_path_is_the_array_path_for_two_and_three_inputs():
+    """The plain-Python path of eq. 23 (the control cycle's) against the numpy path, for
+    the two-input tables and for a three-input rule base (its general loop)."""
+    from master.fuzzy import SetBank
+    a = {"L": left(0.0, 1.0), "M": tri(0.0, 1.0, 2.0), "H": right(1.0, 2.0)}
+    rules = [Rule((x, y, z), out) for x, y, z, out in (
+        ("L", "L", "L", "S"), ("M", "H", "L", "FW"), ("H", "M", "M", "BW"),
+        ("M", "M", "H", "SLFW"), ("H", "H", "H", "FSFW"), ("L", "M", "H", "SLBW"))]
+    m3 = Mamdani("three", [a, a, a], None, rules, defuzz="weighted", centres=SPEED_CENTRES,
+                 no_rule=0.0)
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(-0.5, 2.5, (200, 3))
+    vec = m3(pts[:, 0], pts[:, 1], pts[:, 2])
+    bank = SetBank(a)
+    for p, v in zip(pts, vec, strict=True):
+        assert m3.scalar(*(bank.scalar(float(x)) for x in p)) == pytest.approx(v, abs=1e-12)
+    flc = ChoomuangFLC()
+    th, d = rng.uniform(-90, 90, 300), rng.uniform(0, 5, 300)
+    r_vec, l_vec = flc(th, d)
+    for t, dd, rv, lv in zip(th, d, r_vec, l_vec, strict=True):
+        r, lf = flc.scalar(float(t), float(dd))
+        assert r == pytest.approx(rv, abs=1e-12) and lf == pytest.approx(lv, abs=1e-12)

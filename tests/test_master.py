@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from firmware_emu.rig import Rig, RigConfig
 from master.avoidance import Avoidance, Obstacle, literal, nearest
 from master.estimation import PaperEKF, f, jacobians
-from master.fuzzy import ChoomuangFLC, RuleTable, tri
+from master.fuzzy import ChoomuangFLC, rule_table, tri
 from master.program import command_from_velocities
 from protocols.errors import ConfigError
 from protocols.link import Clock
@@ -127,10 +127,10 @@ def test_set_banks_equal_the_membership_functions():
 
 def test_rule_base_with_undefined_set_is_refused():
     with pytest.raises(ConfigError, match="IF A AND X THEN BIG: output set 'BIG'"):
-        RuleTable("t", {"A": tri(0, 1, 2)}, {"X": tri(0, 1, 2)}, {"S": 0.0}, {"A": ["BIG"]},
+        rule_table("t", {"A": tri(0, 1, 2)}, {"X": tri(0, 1, 2)}, {"S": 0.0}, {"A": ["BIG"]},
                   ["X"])
     with pytest.raises(ConfigError, match="row set 'Q'"):
-        RuleTable("t", {"A": tri(0, 1, 2)}, {"X": tri(0, 1, 2)}, {"S": 0.0}, {"Q": ["S"]},
+        rule_table("t", {"A": tri(0, 1, 2)}, {"X": tri(0, 1, 2)}, {"S": 0.0}, {"Q": ["S"]},
                   ["X"])
 
 

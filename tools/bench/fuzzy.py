@@ -9,8 +9,18 @@ import time
 
 import numpy as np
 
-from master.fuzzy import DIST_MF, TABLE3_RIGHT, TABLE4_LEFT, THETA_MF, THETA_SETS, left, right, tri
-from master.fuzzy_engine import Mamdani, Rule
+from master.fuzzy import (
+    DIST_MF,
+    TABLE3_RIGHT,
+    TABLE4_LEFT,
+    THETA_MF,
+    THETA_SETS,
+    Mamdani,
+    Rule,
+    left,
+    right,
+    tri,
+)
 from tools.report import emit_json, table
 
 OUT_MF = {"FSBW": left(-100, -60), "BW": tri(-100, -60, -30), "SLBW": tri(-60, -30, 0),
