@@ -2,9 +2,9 @@
 
 A controller turns an :class:`Observation` (the EKF estimate, the goal, the
 nearest camera obstacle, the IR ranges where the robot has them) into wheel
-speeds in % of the top speed, robot-forward for both wheels; the master mirrors
-the left one into motor terms.  Every fuzzy controller runs on the one engine of
-``master.fuzzy``.
+speeds in % of the top speed, robot-forward for both wheels, as everywhere above the
+wire (only ``command_from_velocities`` knows the left motor is mirrored).  Every fuzzy
+controller runs on the one engine of ``master.fuzzy``.
 
 Known names (``CONTROLLERS``):
 
@@ -116,6 +116,8 @@ class ChoomuangController(Controller):
         self.flc = ChoomuangFLC()
 
     def step(self, o: Observation) -> tuple[float, float]:
+        # table 4 is written in the mirrored left motor's terms (the paper's "backward"):
+        # its one flip into robot-forward, here where the paper's convention ends
         vr, vl_motor = self.flc.scalar(float(o.theta_error_deg), float(o.dgoal))
         return vr, -vl_motor
 

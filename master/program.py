@@ -119,7 +119,7 @@ class TelemetryRow(NamedTuple):
     goal_dist_m: float
     theta_error_deg: float
     v_right_pct: float
-    v_left_pct: float  # in motor terms: the left motor is mounted mirrored
+    v_left_pct: float  # robot-forward positive, as v_right_pct (the wire's DIR1 is not)
     seq: int  # of the command this cycle computed (it goes out next cycle)
     dir1: int
     dir2: int
@@ -179,9 +179,10 @@ def duty_for(v_pct: float, min_duty: float) -> int:
 
 def command_from_velocities(seq: int, v_right_pct: float, v_left_pct: float,
                             min_duty: float = 0.06) -> board1.Command:
-    """Controller output to a board I command.  The left value is in motor terms (mirrored):
-    negative drives the robot forward, which is DIR1 = 1.  Right: DIR2 = 0 is forward."""
-    return board1.Command(seq=seq, dir1=int(v_left_pct < 0), dir2=int(v_right_pct < 0),
+    """Wheel speeds to a board I command.  Both are robot-forward positive, as everywhere
+    above the wire; this is the one place the mirrored left motor is known (ICD section 2):
+    robot forward is DIR1 = 1 on the left, DIR2 = 0 on the right."""
+    return board1.Command(seq=seq, dir1=int(v_left_pct > 0), dir2=int(v_right_pct < 0),
                           pwm1=duty_for(v_left_pct, min_duty),
                           pwm2=duty_for(v_right_pct, min_duty))
 
@@ -495,8 +496,8 @@ class Master:
         c.theta_err = math.degrees(wrap_pi(th - theta_avoid))
         obs = Observation(t, x, y, th, cfg.goal, cfg.start, dgoal, theta_g, c.theta_err, ob,
                           self.ir.latest() if self.ir is not None else None)
-        vr, vl_fwd = self.ctrl.step(obs)
-        c.vr, c.vl = float(vr), -float(vl_fwd)  # the left motor is mirrored
+        vr, vl = self.ctrl.step(obs)  # both robot-forward
+        c.vr, c.vl = float(vr), float(vl)
         reached = dgoal <= cfg.tolerance_m
         if c.r1 is not None and c.r1.wdt:
             # board I's watchdog stopped the motors: our commands did not reach it for

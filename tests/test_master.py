@@ -135,9 +135,9 @@ def test_rule_base_with_undefined_set_is_refused():
 
 
 def test_velocity_to_command_mirrored_left_motor():
-    fwd = command_from_velocities(3, 50.0, -50.0)  # right FW, left BW = robot forward
+    fwd = command_from_velocities(3, 50.0, 50.0)  # both robot-forward: DIR1 = 1, DIR2 = 0
     assert (fwd.dir1, fwd.dir2) == (1, 0) and fwd.pwm1 == fwd.pwm2 > 128
-    back = command_from_velocities(3, -50.0, 50.0)
+    back = command_from_velocities(3, -50.0, -50.0)
     assert (back.dir1, back.dir2) == (0, 1)
     assert command_from_velocities(0, 0.0, 0.0).pwm1 == 0
     assert command_from_velocities(0, 1.0, 0.0).pwm2 == round((0.06 + 0.94 * 0.01) * 255)

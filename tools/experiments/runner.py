@@ -80,8 +80,8 @@ def run_serial(case: Case) -> dict[str, Any]:
     truth = np.array(lr.truth)  # sim time (s since the rig started), x, y, theta
     truth_t = truth[:, 0] + lr.t0 - t_start  # s since the control loop started
     from master.program import MasterConfig
-    # the commanded turn rate, in the master's own (nominal) terms; the left is mirrored
-    omega = ((tel["v_right_pct"] + tel["v_left_pct"]) / 100 * MasterConfig.top_speed_m_s
+    # the commanded turn rate, in the master's own (nominal) terms
+    omega = ((tel["v_right_pct"] - tel["v_left_pct"]) / 100 * MasterConfig.top_speed_m_s
              / MasterConfig.track_m)
     samples = []
     for ts in case.sample_times:
