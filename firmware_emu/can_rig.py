@@ -16,7 +16,7 @@ import can
 
 from protocols.link import Clock
 from protocols.link.canbus import CanGateway, CanPort, MemoryCanBus, PythonCanPort
-from protocols.link.clock import Waker, cancel_and_wait
+from protocols.link.clock import cancel_and_wait
 from sim import Scenario, Simulator
 
 from .backend import SimBackend
@@ -24,31 +24,56 @@ from .can_nodes import DriveNode, NavNode, Node, SonarNode
 
 
 class CanNodeRunner:
+    """A node's only contact with the event loop, in ``BoardRunner``'s shape: frames in
+    from the port, the node's next deadline as one loop timer (re-armed when it moves),
+    frames out to the port.  No task for the timers."""
+
     def __init__(self, node: Node, port: CanPort, clock: Clock | None = None) -> None:
         self.node = node
         self.port = port
         self.clock = clock or Clock()
-        self._waker = Waker()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._timer: asyncio.TimerHandle | None = None
+        self._timer_at: float | None = None
 
     async def run(self) -> None:
-        timers = asyncio.ensure_future(self._timers())
+        self._loop = asyncio.get_running_loop()
+        self._arm()
         try:
             while True:
                 t, fid, data = await self.port.recv()
-                for out in self.node.on_frame(t, fid, data):
-                    self.port.send(*out)
-                self._waker.wake()
+                self._emit(self.node.on_frame(t, fid, data))
+                self._arm()  # a frame may move the deadline (the drive's watchdog)
         finally:
-            timers.cancel()
+            if self._timer is not None:
+                self._timer.cancel()
+            self._timer = None
 
-    async def _timers(self) -> None:
-        while True:
-            dl = self.node.next_deadline()
-            if not await self._waker.until(dl):
-                continue  # a frame came in: the deadline may have moved
-            assert dl is not None
-            for out in self.node.handle_timer(dl):
-                self.port.send(*out)
+    def _arm(self) -> None:
+        dl = self.node.next_deadline()
+        if dl == self._timer_at and self._timer is not None:
+            return
+        if self._timer is not None:
+            self._timer.cancel()
+        self._timer_at = dl
+        assert self._loop is not None
+        self._timer = None if dl is None else self._loop.call_at(dl, self._on_timer)
+
+    def _on_timer(self) -> None:
+        self._timer = self._timer_at = None
+        assert self._loop is not None
+        dl = self.node.next_deadline()
+        if dl is None:
+            return
+        if self._loop.time() < dl:  # it moved later since the timer was set
+            self._arm()
+            return
+        self._emit(self.node.handle_timer(dl))
+        self._arm()
+
+    def _emit(self, outputs: list[tuple[int, bytes]]) -> None:
+        for fid, data in outputs:
+            self.port.send(fid, data)
 
 
 @dataclass

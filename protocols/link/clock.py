@@ -261,35 +261,6 @@ class Clock:
         await self.sleep_until(self.now() + dt)
 
 
-class Waker:
-    """A deadline wait that new input can cut short: the timer loops of the runners.
-
-    ``await waker.until(deadline)`` returns True once ``deadline`` (loop time) has
-    come, False when ``wake()`` was called first; a ``None`` deadline waits for
-    ``wake()`` alone.
-    """
-
-    def __init__(self) -> None:
-        self._fut: asyncio.Future[None] | None = None
-
-    def wake(self) -> None:
-        if self._fut is not None and not self._fut.done():
-            self._fut.set_result(None)
-
-    async def until(self, deadline: float | None) -> bool:
-        loop = asyncio.get_running_loop()
-        if deadline is not None and loop.time() >= deadline:
-            return True
-        fut = self._fut = loop.create_future()
-        h = loop.call_at(deadline, _wake, fut) if deadline is not None else None
-        try:
-            await fut
-        finally:
-            if h is not None:
-                h.cancel()
-        return deadline is not None and loop.time() >= deadline
-
-
 async def cancel_and_wait(tasks: Sequence[asyncio.Future[Any]]) -> None:
     """Cancel tasks and wait for them to finish, whatever they raise."""
     for t in tasks:
