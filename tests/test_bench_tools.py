@@ -173,3 +173,28 @@ def test_rfc2217_on_a_port_in_use_is_a_usage_error():
     assert p.returncode == 2
     assert "cannot listen on 127.0.0.1" in p.stderr and "Traceback" not in p.stderr
     assert p.stdout == ""
+
+
+def test_every_speed_trick_switched_off_gives_the_same_run():
+    """The tricks hil bench tricks weighs change speed only: with each switched off, a
+    closed-loop run's telemetry is the same to the bit (compute times aside), and the
+    switch is undone after."""
+    from protocols import board1
+    from protocols.link import clock
+    from sim import load_scenario
+    from tools.bench.tricks import TRICKS, _off
+    from tools.harness.closedloop import run_virtual
+
+    sc = load_scenario("default").replace(**{"scenario.duration_s": 3.0})
+
+    def rows() -> list[str]:  # repr: a NaN equals itself there
+        got: list = []
+        run_virtual(sc, telemetry=got)
+        return [repr(tuple(r)[:-1]) for r in got[1:]]
+    base = rows()
+    assert len(base) > 100
+    timer, fast = clock._Timer, board1.COMMAND.fast
+    for t in TRICKS:
+        with _off(t):
+            assert rows() == base, t
+    assert clock._Timer is timer and board1.COMMAND.fast is fast

@@ -13,6 +13,7 @@ BENCHES = {
     "can": "tools.bench.can",
     "fuzzy": "tools.bench.fuzzy",
     "experiment": "tools.bench.experiment",
+    "tricks": "tools.bench.tricks",
 }
 
 

@@ -7,7 +7,6 @@ ptys on the real clock, the boards' wire timing applied (experiments' --real-tim
 
 from __future__ import annotations
 
-import gc
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -96,18 +95,10 @@ def run_virtual(scenario: Scenario, seed: int | None = None,
                 **master_over: Any) -> LoopRun:
     """``plan``: faults at moments (``tools.harness.schedule.fault``); ``watch``: keep
     every frame the master sent in ``LoopRun.com1``/``com2`` (a plan does too)."""
-    # a run allocates a few hundred short-lived objects a cycle: collecting the youngest
-    # generation every 700 allocations cost 2-3 % of a run; every 20,000 here, as before
-    # after the run (a pause of the wall clock costs nothing in virtual time)
-    threshold = gc.get_threshold()
-    gc.set_threshold(20_000, *threshold[1:])
-    try:
-        with frozen_heap(collect=False):
-            return run(lambda: _closed_loop(scenario, seed, faults or {}, "memory",
-                                            master_over, fault_seed, plan, watch),
-                       virtual=True, start=1000.0)
-    finally:
-        gc.set_threshold(*threshold)
+    # no GC tuning here: a higher threshold for the youngest generation and a frozen heap
+    # measured -1.6 to +0.5 % and 0.0 to +0.8 % of speed-up, A/B interleaved (session 6)
+    return run(lambda: _closed_loop(scenario, seed, faults or {}, "memory", master_over,
+                                    fault_seed, plan, watch), virtual=True, start=1000.0)
 
 
 def run_realtime(scenario: Scenario, seed: int | None = None,
