@@ -54,6 +54,7 @@ class RigConfig:
     #: faults set from outside while the rig runs (``Rig.scripted``), instead of ``faults``
     scripted: bool = False
     board2_version: tuple[int, int] = icd.BOARD2_VERSION  # what board II answers to 'V'
+    log: Callable[[str], None] | None = None  # one-line notes for the user (a baud mismatch)
 
 
 class Rig:
@@ -124,6 +125,7 @@ class Rig:
                 wire.on_tx = functools.partial(self.capture.record, name, TO_PC104)
             self._wires.append(wire)
             self.wires[name] = wire
+            wire.on_baud = functools.partial(self._baud_note, name)
             pf = cfg.faults.get(name)
             inj: FaultInjector | ScriptedFaults | None = None
             if cfg.scripted:
@@ -151,6 +153,23 @@ class Rig:
             self._truth_writer = csv.writer(self._truth_file)
             self._truth_writer.writerow(["t_monotonic", "x_m", "y_m", "theta_rad", "event"])
         self._tasks.append(asyncio.ensure_future(self._ticker()))
+
+    def _baud_note(self, port: str, theirs: int, ours: int) -> None:
+        """Said once per change: the master's side of the pty set another rate than the
+        board's (a pty carries the number, so the boards honour it: ``uart.resample``)."""
+        board = "board I" if port == "com1" else "board II"
+        if theirs == ours:
+            msg = f"{port.upper()}: the master's side is at {theirs} baud, as {board}"
+        else:
+            msg = (f"{port.upper()}: the master's side is at {theirs} baud, {board} at {ours}: "
+                   f"both UARTs see wrong bytes and framing errors")
+        self.fault_log.add(self.clock.now(), port, "line_baud", master=theirs, board=ours)
+        if self.cfg.log is not None:
+            self.cfg.log(msg)
+
+    def framing_errors(self) -> dict[str, int]:
+        """Per port: bytes a UART dropped for a low stop bit (both directions)."""
+        return {name: w.framing_errors for name, w in self.wires.items()}
 
     async def _window(self, what: str, start: float, dur: float) -> None:
         await self.clock.sleep_until(self.t0 + start, precise=False)
@@ -240,6 +259,9 @@ class Rig:
             self._truth_file = None
         if self.vision is not None:
             await self.vision.close()
+        fe = {k: v for k, v in self.framing_errors().items() if v}
+        if fe and self.cfg.log is not None:
+            self.cfg.log("framing errors: " + ", ".join(f"{k.upper()} {v}" for k, v in fe.items()))
         for w in self._wires:
             w.close()
         if self.capture is not None:

@@ -69,7 +69,7 @@ class BoardRunner:
                 except LinkError as e:
                     self.error = e
                     return
-                self._on_data(data, self.wire.arrive(data, r))
+                self._on_data(*self.wire.arrive(data, r))
         finally:
             self.wire.listen(None)
             for h in (self._wait, self._timer):

@@ -42,3 +42,12 @@ class LinkError(HilError, ConnectionError):
     def __init__(self, message: str, *, port: str | None = None):
         self.port = port
         super().__init__(message)
+
+
+class PortBusy(LinkError):
+    """A real port is held (exclusively) by another process: ``holders`` are their PIDs."""
+
+    def __init__(self, message: str, *, port: str | None = None,
+                 holders: tuple[int, ...] = ()):
+        self.holders = holders
+        super().__init__(message, port=port)

@@ -160,3 +160,11 @@ def test_boards_on_real_ports_certify_a_master_on_the_far_end():
     assert res == {c: "PASS" for c in ALL}
     dies = next(ln for ln in p.stdout.splitlines() if "ICD4.board-dies" in ln)
     assert "giving up" in dies and "within 10 s" in dies
+
+
+@pytest.mark.realtime
+def test_a_master_at_the_wrong_baud_rate_fails_the_line_settings_clause():
+    p = conform("--only", "ICD1", "--master-cmd", our_master_cmd(*GOAL, "--baud", "19200"))
+    assert p.returncode == 1
+    line = next(ln for ln in p.stdout.splitlines() if "ICD1.line-settings" in ln)
+    assert line.startswith("FAIL") and "COM1 at 19200 baud, COM2 at 19200 baud" in line

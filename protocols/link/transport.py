@@ -20,7 +20,7 @@ from collections.abc import Callable
 
 import serial
 
-from ..errors import LinkError
+from ..errors import LinkError, PortBusy
 
 Chunk = tuple[bytes, float]
 
@@ -96,6 +96,10 @@ class Transport:
     def write(self, data: bytes) -> None:
         raise NotImplementedError
 
+    def line_baud(self) -> int | None:
+        """The line rate the other side set, where a transport can tell (a pty)."""
+        return None
+
     def close(self) -> None:
         self.closed = True
 
@@ -146,6 +150,11 @@ def memory_pair(name_a: str = "a", name_b: str = "b") -> tuple[MemoryTransport, 
     return a, b
 
 
+#: termios speed constants to baud rates (B9600 -> 9600, ...)
+_SPEEDS = {getattr(termios, n): int(n[1:]) for n in dir(termios)
+           if n.startswith("B") and n[1:].isdigit() and int(n[1:]) > 0}
+
+
 class PtyTransport(Transport):
     """The emulator's side of a fresh pseudo-terminal; users open ``path``."""
 
@@ -164,6 +173,14 @@ class PtyTransport(Transport):
         self._loop = asyncio.get_running_loop()
         self._loop.add_reader(self._master, self._on_readable)
         self._out = bytearray()
+
+    def line_baud(self) -> int | None:
+        """The rate the program on ``path`` set (tcgetattr reads the slave's settings from
+        either side; a pty carries the number, not the timing).  None if unreadable."""
+        try:
+            return _SPEEDS.get(termios.tcgetattr(self._master)[5])
+        except (termios.error, OSError):
+            return None
 
     def _on_readable(self) -> None:
         try:
@@ -235,13 +252,21 @@ class SerialTransport(Transport):
     def __init__(self, url: str, baud: int = 9600, paced: bool | None = None) -> None:
         super().__init__()
         self.name = url
+        # a device is opened exclusively (flock, as pyserial does it): a second master, or a
+        # rig and a master on the same real port, is refused and told who holds it
+        excl = {"exclusive": True} if "://" not in url else {}
         try:
             try:
                 self._ser = serial.serial_for_url(url, baudrate=baud, timeout=0,
-                                                  write_timeout=2.0)
+                                                  write_timeout=2.0, **excl)
             except NotImplementedError:  # rfc2217:// has no write timeout
-                self._ser = serial.serial_for_url(url, baudrate=baud, timeout=0)
+                self._ser = serial.serial_for_url(url, baudrate=baud, timeout=0, **excl)
         except (serial.SerialException, ValueError, OSError) as e:
+            if "exclusively lock" in str(e):
+                holders = lock_holders(url)
+                who = ", ".join(f"PID {p} ({_cmdline(p)})" for p in holders) or "another process"
+                raise PortBusy(f"{url} is in use by {who}", port=url,
+                               holders=tuple(holders)) from e
             raise LinkError(f"cannot open {url}: {_reason(e)}", port=url) from e
         self.paced = (not _is_real_uart(url)) if paced is None else paced
         self._loop = asyncio.get_running_loop()
@@ -316,6 +341,33 @@ class SerialTransport(Transport):
             self._ser.close()
         except Exception:  # noqa: BLE001
             pass
+
+
+def lock_holders(path: str) -> list[int]:
+    """PIDs holding a flock on ``path`` (from /proc/locks, matched by device and inode)."""
+    try:
+        st = os.stat(path)
+        with open("/proc/locks") as f:
+            lines = f.read().splitlines()
+    except OSError:
+        return []
+    want = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    pids = []
+    for ln in lines:
+        parts = ln.split()
+        # "1: FLOCK  ADVISORY  WRITE 9098 00:1b:3 0 EOF" (a "->" marks a blocked waiter)
+        if len(parts) >= 6 and parts[1] == "FLOCK" and parts[5] == want and "->" not in ln:
+            pids.append(int(parts[4]))
+    return pids
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            words = f.read().split(b"\0")
+    except OSError:
+        return "?"
+    return " ".join(" ".join(w.decode(errors="replace").split()) for w in words if w)[:80] or "?"
 
 
 def _reason(e: BaseException) -> str:

@@ -15,7 +15,7 @@ import itertools
 import time
 from collections.abc import Callable
 
-from ..uart import UartRx, UartTx
+from ..uart import UartRx, UartTx, resample
 from .clock import Clock
 from .transport import Transport
 
@@ -40,20 +40,39 @@ class WirePort:
         self._loop: asyncio.AbstractEventLoop | None = None  # the loop of the first send
         self.coalesce = coalesce
         self.bytes_sent = 0
+        self.baud = baud
+        #: the other side's line rate, where the transport can tell (a pty's termios); when
+        #: it differs from ``baud``, each direction goes through ``uart.resample``
+        self.line_baud: int | None = None
+        self.framing_errors = 0  # bytes the receiving UART (either side) dropped
+        self.on_baud: Callable[[int, int], None] | None = None  # (theirs, ours), on a change
         # capture hooks: (data, wire-completion times), received and scheduled to send
         self.on_rx: Callable[[bytes, list[float]], None] | None = None
         self.on_tx: Callable[[bytes, list[float]], None] | None = None
 
     async def receive(self) -> tuple[bytes, list[float]]:
         data, r = await self.transport.read()
-        return data, self.arrive(data, r)
+        return self.arrive(data, r)
 
-    def arrive(self, data: bytes, r: float) -> list[float]:
-        """The wire-completion times of ``data``, read at ``r`` (the receive model)."""
+    def arrive(self, data: bytes, r: float) -> tuple[bytes, list[float]]:
+        """``data`` read at ``r`` as this side's UART receives it, with the bytes'
+        wire-completion times (the receive model).  At another line rate than ours the
+        bytes are what our UART makes of them (``uart.resample``)."""
+        self._check_baud()
+        if self.line_baud is not None and self.line_baud != self.baud:
+            data, _t, fe = resample(data, self.line_baud, self.baud)
+            self.framing_errors += fe
         times = self.rx.arrive(len(data), r)
         if self.on_rx is not None:
             self.on_rx(data, times)
-        return times
+        return data, times
+
+    def _check_baud(self) -> None:
+        b = self.transport.line_baud()
+        if b is not None and b != self.line_baud:
+            self.line_baud = b
+            if self.on_baud is not None:
+                self.on_baud(b, self.baud)
 
     def listen(self, callback: Callable[[bytes, list[float]], None] | None) -> None:
         """Have ``callback(data, times)`` called from the transport's reader callback itself,
@@ -61,7 +80,7 @@ class WirePort:
         if callback is None:
             self.transport.listener = None
             return
-        self.transport.listener = lambda data, r: callback(data, self.arrive(data, r))
+        self.transport.listener = lambda data, r: callback(*self.arrive(data, r))
 
     def send(self, data: bytes, start: float) -> list[float]:
         """Schedule ``data`` to start at ``start``; returns each byte's completion time."""
@@ -69,7 +88,13 @@ class WirePort:
         if not self.paced and data:
             times = [max(start, self.tx.busy_until - len(data) * self.t_byte)] * len(data)
         if self.on_tx is not None:
-            self.on_tx(data, times)
+            self.on_tx(data, times)  # what the board put on its wire
+        if self.line_baud is not None and self.line_baud != self.baud and data:
+            # what the other side's UART makes of it, each byte when its stop bit is read
+            s0 = times[0] - self.t_byte
+            data, offsets, fe = resample(data, self.baud, self.line_baud)
+            self.framing_errors += fe
+            times = [s0 + o for o in offsets]
         if self.coalesce and data:
             heapq.heappush(self._heap, (times[-1], next(self._seq), bytes(data)))
         else:

@@ -12,7 +12,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from protocols.errors import ConfigError, HilError, LinkError
+from protocols.errors import ConfigError, HilError, LinkError, PortBusy
 from tools.args import nonneg_float, point, positive_int, probability  # noqa: F401 - re-exported
 
 SUBCOMMANDS = ["tools.cli.bench", "tools.cli.rig", "tools.cli.master", "tools.cli.run",
@@ -54,7 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         return 130
-    except (ConfigError, UsageError) as e:
+    except (ConfigError, UsageError, PortBusy) as e:  # a port in use: stop the other user
         if debug:
             raise
         print(f"hil {args.command}: error: {e}", file=sys.stderr)

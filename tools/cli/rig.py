@@ -119,7 +119,8 @@ def main(args: argparse.Namespace) -> int:
     cfg = rig_config(args, truth_path=args.truth, board1_port=args.board1_port,
                      board2_port=args.board2_port, vision=not args.no_vision,
                      watchdog=not args.no_watchdog, pacing=not args.no_pacing,
-                     accept_bad_checksum=args.accept_bad_checksum, pcap=args.pcap)
+                     accept_bad_checksum=args.accept_bad_checksum, pcap=args.pcap,
+                     log=lambda m: print(f"hil rig: {m}", file=sys.stderr, flush=True))
     if args.pcap:
         try:
             Path(args.pcap).open("ab").close()

@@ -131,6 +131,7 @@ class Session:
     output: str = ""
     faults: list[dict[str, Any]] = field(default_factory=list)
     error: str = ""  # why the session did not get where its clauses need it
+    line_baud: dict[str, int | None] = field(default_factory=dict)  # what the master set
     seconds: float = 0.0
 
     def exited_before(self, t: float) -> str:
@@ -185,6 +186,8 @@ def run_session(name: str, opt: Options, *, version: tuple[int, int] = icd.BOARD
                 s.t_exit = proc.t_exit or None
                 s.output = proc.output()
             s.faults = rig.fault_log()
+            s.line_baud = {n: w.line_baud for n, w in (rig.rig.wires.items()
+                                                        if rig.rig else ())}
     s.seconds = time.monotonic() - began
     return s
 
@@ -261,6 +264,10 @@ Verdict = tuple[bool, str, str, str]  # ok, measured, budget, detail
 
 class Inconclusive(Exception):
     """The session did not get where the clause needs it."""
+
+
+class NotApplicable(Exception):
+    """The clause cannot be checked on this set-up (a skip, with the reason)."""
 
 
 @dataclass
@@ -524,6 +531,20 @@ def board_dies(s: Session) -> Verdict:
                                      if s.real_ports else "dead: its pty closed"))
 
 
+def line_settings(s: Session) -> Verdict:
+    if s.real_ports:
+        raise NotApplicable("a real line carries no setting the boards can read: a wrong "
+                            "rate shows as garbage, and fails the other clauses")
+    if s.t_connect is None:
+        raise Inconclusive(s.error)
+    got = {p.upper(): b for p, b in s.line_baud.items()}
+    ok = all(b == icd.BAUD for b in got.values()) and len(got) == 2
+    return ok, ", ".join(f"{p} at {b} baud" for p, b in got.items()), \
+        f"{icd.BAUD} baud 8N1 on both ports (read from the pty: tcgetattr)", \
+        "" if ok else "a master at another rate works against a pty that ignores it, and " \
+        "fails on the first real board"
+
+
 def version_probe(s: Session) -> Verdict:
     reqs = s.com2.frames
     if not reqs:
@@ -569,6 +590,7 @@ CLAUSES = [
     Clause("ICD3.pos-lost", "POS_LOST: go on without the position sensor", "main",
            _sensor("pos_lost")),
     Clause("ICD3.version-probe", "the contract version asked at start", "main", version_probe),
+    Clause("ICD1.line-settings", "the master's ports at 9600 baud", "main", line_settings),
     Clause("ICD4.shutdown-sigint", "a stop frame on SIGINT before COM1 closes", "main",
            _shutdown, needs_spawn=True),
     Clause("ICD4.shutdown-sigterm", "a stop frame on SIGTERM before COM1 closes", "sigterm",
@@ -586,13 +608,15 @@ def _judge(cl: Clause, s: Session | None) -> Outcome:
         return Outcome(cl.id, cl.title, "skip", detail="needs --master-cmd: the suite signals "
                        "and restarts only a master it started itself")
     try:
-        needs = s.t_connect if cl.session == "version" else s.t0
+        needs = s.t_connect if cl.session == "version" or cl.fn is line_settings else s.t0
         if needs is None:
             raise Inconclusive(s.error or "the session did not start")
         ok, fig, budget, detail = cl.fn(s)
         o = Outcome(cl.id, cl.title, "pass" if ok else "fail", fig, budget, detail)
     except Inconclusive as e:
         o = Outcome(cl.id, cl.title, "fail", detail=f"[{s.name} session] {e}")
+    except NotApplicable as e:
+        o = Outcome(cl.id, cl.title, "skip", detail=str(e))
     o.seconds = s.seconds / max(1, sum(c.session == s.name for c in CLAUSES))
     return o
 

@@ -22,7 +22,8 @@ import serial
 
 from protocols import board1, board2, icd
 from protocols.board1 import Command
-from protocols.errors import LinkError
+from protocols.errors import LinkError, PortBusy
+from protocols.link.transport import lock_holders
 from protocols.numeric import unwrap16
 
 # -- budgets (seconds), with the tolerances measured on the dev machine -------------------
@@ -68,8 +69,14 @@ class Port:
         self.name = name
         self.url = url
         try:
-            self.ser = serial.serial_for_url(url, baudrate=baud, timeout=0)
+            self.ser = serial.serial_for_url(url, baudrate=baud, timeout=0,
+                                             **({} if "://" in url else {"exclusive": True}))
         except (serial.SerialException, ValueError, OSError) as e:
+            if "exclusively lock" in str(e):
+                holders = lock_holders(url)
+                raise PortBusy(f"{name} {url} is in use by "
+                               + (", ".join(f"PID {p}" for p in holders) or "another process"),
+                               port=url, holders=tuple(holders)) from e
             raise LinkError(f"cannot open {name} {url}: {e}", port=url) from e
 
     def drain(self, wait_s: float = 0.0) -> bytes:

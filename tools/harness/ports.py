@@ -8,7 +8,7 @@ from typing import Any
 
 from master.program import Master, MasterConfig, MasterError, MasterResult
 from master.vision import NoVision, SocketVision
-from protocols.errors import LinkError
+from protocols.errors import ConfigError, LinkError, PortBusy
 from protocols.link import SerialTransport
 from protocols.link.capture import CaptureFile, CapturingTransport
 from protocols.link.transport import Transport
@@ -23,12 +23,16 @@ async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None
     capture = CaptureFile(pcap) if pcap else None
     try:
         t1: Transport = SerialTransport(com1, baud)
+    except PortBusy as e:  # a usage matter (exit 2): the other master is still running
+        raise ConfigError(f"--com1: {e}") from None
     except LinkError as e:
         raise MasterError(f"--com1: {e}") from None
     try:
         t2: Transport = SerialTransport(com2, baud)
     except LinkError as e:
         t1.close()
+        if isinstance(e, PortBusy):
+            raise ConfigError(f"--com2: {e}") from None
         raise MasterError(f"--com2: {e}") from None
     src: Any = SocketVision(vision) if vision else NoVision()
     try:

@@ -1,0 +1,87 @@
+"""Ready for real ports (issue 18): the line's baud rate honoured on the pty, real ports
+opened exclusively, the holder named."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+import serial
+from hypothesis import given
+from hypothesis import strategies as st
+
+from protocols.uart import resample
+from tools.harness.rigproc import RigChild
+
+from .rigproc import ROOT
+
+
+@given(st.binary(max_size=40), st.sampled_from([1200, 9600, 19200, 115200]))
+def test_resample_at_equal_rates_is_the_identity(data, baud):
+    out, times, errors = resample(data, baud, baud)
+    assert out == data and errors == 0 and len(times) == len(data)
+
+
+def test_resample_a_uart_tolerates_a_few_percent_and_not_more():
+    frame = bytes.fromhex("a5 31 80 80 2a")
+    for tx in (9600 * 0.97, 9600 * 1.03):  # a crystal a few percent off: still read
+        assert resample(frame, round(tx), 9600)[0] == frame
+    out, _t, errors = resample(frame, round(9600 * 1.07), 9600)
+    assert out != frame and errors > 0
+
+
+def test_resample_twice_the_rate_gives_wrong_bytes_deterministically():
+    a = resample(b"V", 19200, 9600)
+    assert a == resample(b"V", 19200, 9600)
+    assert a[0] != b"V"
+    out, _t, errors = resample(bytes.fromhex("c5 01 00 3a"), 9600, 19200)
+    assert out != bytes.fromhex("c5 01 00 3a") and errors == 3
+    out, _t, errors = resample(bytes.fromhex("a5 31 80 80 2a"), 115200, 9600)
+    assert len(out) <= 1 and out != b"\xa5"
+
+
+def _ask_version(path: str, baud: int) -> bytes:
+    with serial.Serial(path, baud, timeout=0) as c:
+        c.reset_input_buffer()
+        c.write(b"V")
+        end, got = time.monotonic() + 0.2, b""
+        while time.monotonic() < end:
+            got += c.read(64)
+            time.sleep(0.005)
+        return got
+
+
+@pytest.mark.realtime
+def test_the_rig_honours_the_baud_rate_the_client_set_and_says_so():
+    with RigChild("--no-vision") as rig:
+        wrong = _ask_version(rig.info["com2"], 19200)
+        right = _ask_version(rig.info["com2"], 9600)
+    assert right == bytes.fromhex("c5 01 00 3a")
+    assert bytes.fromhex("c5 01 00 3a") not in wrong
+    said = rig.stderr_text
+    assert "COM2: the master's side is at 19200 baud, board II at 9600" in said
+    assert "COM2: the master's side is at 9600 baud, as board II" in said
+    assert said.count("19200 baud") == 1  # once per change, not per byte
+
+
+@pytest.mark.realtime
+def test_a_second_master_on_held_ports_exits_2_naming_the_holder():
+    with RigChild("--no-vision") as rig:
+        cmd = [sys.executable, "-m", "tools.cli", "master", "--com1", rig.info["com1"],
+               "--com2", rig.info["com2"], "--goal", "3,1"]
+        first = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.PIPE, text=True)
+        try:
+            time.sleep(2.5)  # it has opened both ports
+            assert first.poll() is None, first.stderr.read() if first.stderr else ""
+            second = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
+                                    timeout=60)
+        finally:
+            first.terminate()
+            first.wait(10)
+    assert second.returncode == 2, second.stderr
+    lines = [ln for ln in second.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, lines
+    assert f"is in use by PID {first.pid}" in lines[0] and "--com1" in lines[0]
