@@ -21,6 +21,7 @@ from protocols.link.capture import CaptureFile
 from protocols.link.clock import cancel_and_wait
 from protocols.link.transport import Transport
 from protocols.link.wire import WirePort
+from protocols.uart import Adapter
 from sim import Scenario, Simulator
 
 from .backend import SimBackend
@@ -55,6 +56,7 @@ class RigConfig:
     scripted: bool = False
     board2_version: tuple[int, int] = icd.BOARD2_VERSION  # what board II answers to 'V'
     log: Callable[[str], None] | None = None  # one-line notes for the user (a baud mismatch)
+    adapter: Adapter | None = None  # between the boards and the master (``uart.Adapter``)
 
 
 class Rig:
@@ -119,7 +121,8 @@ class Rig:
                 self.paths[name] = pty.path
             self._transports.append(tr)
             wire = WirePort(tr, cfg.baud, paced=None if cfg.pacing else False, clock=self.clock,
-                            coalesce=cfg.coalesce and cfg.transport == "memory")
+                            coalesce=cfg.coalesce and cfg.transport == "memory",
+                            adapter=cfg.adapter)
             if self.capture is not None:
                 wire.on_rx = functools.partial(self.capture.record, name, TO_BOARD)
                 wire.on_tx = functools.partial(self.capture.record, name, TO_PC104)

@@ -9,6 +9,8 @@ Transmit::  byte k of a reply whose first start bit is at s completes at
 
 from __future__ import annotations
 
+import math
+
 BITS_PER_BYTE = 10  # 8N1: start, 8 data, stop
 
 
@@ -118,3 +120,104 @@ def resample(data: bytes, tx_baud: int, rx_baud: int) -> tuple[bytes, list[float
             while j < n_bits and level(j) == 0:  # a low stop bit: wait for the line high
                 j += 1
     return bytes(out), times, errors
+
+
+# -- the adapter between the boards' wire and the master's program --------------------------
+USB_FRAME_S = 0.001  # USB full speed: bulk transfers go on 1 ms frames
+FTDI_PACKET_DATA = 62  # a 64-byte bulk packet less FTDI's 2 modem-status bytes
+CHAR_TIMEOUT_CHARS = 4  # a 16550's receive FIFO: the timeout interrupt after 4 idle chars
+
+
+class Adapter:
+    """When the master's program gets each byte a board sent, and when a byte it wrote
+    reaches the board's wire, through what sits between (docs/protocol.md, "Adapters"):
+
+    ``none`` (``trigger=N``, default 1): a motherboard 16550A.  Its receive FIFO raises an
+        interrupt when ``N`` bytes are in it, or 4 character times after the last byte
+        with fewer; trigger 1 hands every byte over as it completes.  Linux's 8250 driver
+        sets 8 (``rx_trig_bytes``): a 7-byte reply then reaches the program 4 T_byte late.
+    ``ftdi`` (``latency=MS``, default 16): an FT232-style bridge.  Received bytes wait in
+        its buffer until 62 of them fill a USB packet or its latency timer (free running,
+        every ``latency`` ms) expires; both directions ride 1 ms USB frames.
+    """
+
+    def __init__(self, name: str = "none", *, latency_s: float = 0.016, trigger: int = 1
+                 ) -> None:
+        if name not in ADAPTERS:
+            raise ValueError(f"unknown adapter {name!r}; known: {', '.join(ADAPTERS)}")
+        self.name = name
+        self.latency_s = latency_s
+        self.trigger = trigger
+
+    @property
+    def changes_timing(self) -> bool:
+        return not (self.name == "none" and self.trigger <= 1)
+
+    def describe(self) -> str:
+        if self.name == "ftdi":
+            return f"ftdi (latency timer {self.latency_s * 1000:g} ms)"
+        return f"none (16550A, receive FIFO trigger {self.trigger})"
+
+    def to_host(self, times: list[float], t_byte: float) -> list[float]:
+        """For a reply's bytes complete on the wire at ``times``: when the program has each."""
+        if not times:
+            return []
+        if self.name == "none":
+            n, out = self.trigger, []
+            if n <= 1:
+                return list(times)
+            full = len(times) - len(times) % n  # bytes that reach the trigger level
+            for k in range(len(times)):
+                if k < full:
+                    out.append(times[(k // n) * n + n - 1])
+                else:  # the rest: the character timeout after the last byte
+                    out.append(times[-1] + CHAR_TIMEOUT_CHARS * t_byte)
+            return out
+        out, count, tick = [], 0, None
+        lat = self.latency_s
+        for t in times:
+            nxt = math.ceil(t / lat - 1e-9) * lat  # the latency timer's next expiry
+            if tick is None or t > tick:
+                tick, count = nxt, 0
+            count += 1
+            out.append(t if count >= FTDI_PACKET_DATA else tick)
+            if count >= FTDI_PACKET_DATA:
+                tick = None
+        return [math.ceil(t / USB_FRAME_S - 1e-9) * USB_FRAME_S for t in out]
+
+    def to_device(self, t: float) -> float:
+        """A byte the program wrote at ``t``: when the adapter's UART can start it."""
+        if self.name == "none":
+            return t
+        return math.ceil(t / USB_FRAME_S - 1e-9) * USB_FRAME_S
+
+
+ADAPTERS = ("none", "ftdi")
+
+
+def parse_adapter(spec: str) -> Adapter:
+    """``none``, ``none:trigger=8``, ``ftdi``, ``ftdi:latency=1``; ValueError if bad."""
+    name, _, opts = spec.partition(":")
+    kw: dict[str, float | int] = {}
+    for opt in filter(None, opts.split(",")):
+        key, sep, value = opt.partition("=")
+        try:
+            if name == "ftdi" and key == "latency" and sep:
+                ms = float(value)
+                if not 1 <= ms <= 255:
+                    raise ValueError
+                kw["latency_s"] = ms / 1000
+            elif name == "none" and key == "trigger" and sep:
+                n = int(value)
+                if n not in (1, 4, 8, 14):
+                    raise ValueError
+                kw["trigger"] = n
+            else:
+                raise KeyError(key)
+        except KeyError:
+            raise ValueError(f"--adapter {spec!r}: {name} has no option {key!r} (ftdi:latency=MS, "
+                             f"none:trigger=N)") from None
+        except ValueError:
+            raise ValueError(f"--adapter {spec!r}: ftdi's latency timer is 1-255 ms, a 16550's "
+                             f"trigger level 1, 4, 8 or 14") from None
+    return Adapter(name, **kw)  # type: ignore[arg-type]

@@ -3,6 +3,7 @@ opened exclusively, the holder named."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import time
@@ -85,3 +86,45 @@ def test_a_second_master_on_held_ports_exits_2_naming_the_holder():
     lines = [ln for ln in second.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, lines
     assert f"is in use by PID {first.pid}" in lines[0] and "--com1" in lines[0]
+
+
+def test_the_adapter_models():
+    from protocols.uart import Adapter, parse_adapter
+    t = 10 / 9600
+    reply = [0.0130 + k * t for k in range(7)]  # a 7-byte reply complete on the wire
+    ftdi = parse_adapter("ftdi")
+    host = ftdi.to_host(reply, t)
+    # held in the buffer until the free-running 16 ms timer expires (here at 16 and 32 ms)
+    assert host == pytest.approx([0.016] * 3 + [0.032] * 4)
+    fast = parse_adapter("ftdi:latency=1").to_host(reply, t)
+    assert all(0 <= h - r < 0.002 for h, r in zip(fast, reply, strict=True))
+    assert ftdi.to_device(0.0123) == pytest.approx(0.013)  # the next 1 ms USB frame
+    fifo8 = parse_adapter("none:trigger=8").to_host(reply, t)
+    assert fifo8 == pytest.approx([reply[-1] + 4 * t] * 7)  # the character timeout
+    nine = [k * t for k in range(9)]  # an 'A' reply: 8 at the trigger, 1 after a timeout
+    got = parse_adapter("none:trigger=8").to_host(nine, t)
+    assert got[:8] == pytest.approx([nine[7]] * 8) and got[8] == pytest.approx(nine[8] + 4 * t)
+    assert not Adapter().changes_timing and Adapter().to_host(reply, t) == reply
+    assert len(ftdi.to_host([k * t for k in range(70)], t)) == 70
+    for bad in ("cp9999", "ftdi:latency=0", "ftdi:foo=1", "none:trigger=3"):
+        with pytest.raises(ValueError):
+            parse_adapter(bad)
+
+
+def _run(tmp_path, adapter: str) -> dict:
+    p = subprocess.run([sys.executable, "-m", "tools.cli", "run", "--adapter", adapter,
+                        "--time-limit", "6", "--json", "--out", str(tmp_path / adapter)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert p.returncode in (0, 3), p.stderr
+    return json.loads(p.stdout)
+
+
+@pytest.mark.realtime
+def test_an_ftdi_adapter_at_16_ms_breaks_the_cycle_and_1_ms_mends_it(tmp_path):
+    slow, fast = _run(tmp_path, "ftdi"), _run(tmp_path, "ftdi:latency=1")
+    cycles = slow["cycles"]
+    # at 16 ms, a reply complete at 13 ms waits for the timer: a good share of the
+    # exchanges time out (measured 45-55 %), the ones that do not come in late
+    assert slow["timeouts"] > 0.2 * cycles, slow
+    assert slow["exchange_ms_p99"] > 16.0, slow
+    assert fast["exchange_ms_p50"] < 16.0 and fast["timeouts"] < 0.02 * fast["cycles"], fast

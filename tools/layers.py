@@ -25,9 +25,9 @@ PACKAGES = ("protocols", "sim", "firmware_emu", "master", "tools")
 LAYER = {"protocols": 0, "sim": 1, "firmware_emu": 2, "master": 3, "tools": 4}
 #: the PC104 program knows only the wire
 FORBIDDEN = {"master": {"sim", "firmware_emu"}}
-TOOLS_LAYER = {"report": 0, "args": 0, "layers": 0, "process": 0, "harness": 1, "capture": 2,
-               "conform": 2, "experiments": 2, "testing": 2, "bench": 3, "pytest_plugin": 3,
-               "cli": 4}
+TOOLS_LAYER = {"report": 0, "args": 0, "layers": 0, "process": 0, "portcheck": 0,
+               "harness": 1, "capture": 2, "conform": 2, "experiments": 2, "testing": 2,
+               "bench": 3, "pytest_plugin": 3, "cli": 4}
 
 
 def module_name(path: Path) -> str:

@@ -15,17 +15,21 @@ import itertools
 import time
 from collections.abc import Callable
 
-from ..uart import UartRx, UartTx, resample
+from ..uart import Adapter, UartRx, UartTx, resample
 from .clock import Clock
 from .transport import Transport
 
 
 class WirePort:
     def __init__(self, transport: Transport, baud: int = 9600, paced: bool | None = None,
-                 clock: Clock | None = None, coalesce: bool = False) -> None:
+                 clock: Clock | None = None, coalesce: bool = False,
+                 adapter: Adapter | None = None) -> None:
         """``coalesce``: write each reply in one piece when its last byte completes, instead
         of byte by byte (for in-memory links under the virtual clock, where nobody sees the
-        bytes in between: the frame still ends at its wire time, never earlier)."""
+        bytes in between: the frame still ends at its wire time, never earlier).
+        ``adapter``: what sits between the wire and the master's program (``uart.Adapter``;
+        None, or ``none`` at trigger 1: bytes handed over as they complete)."""
+        self.adapter = adapter if adapter is not None and adapter.changes_timing else None
         self.transport = transport
         self.paced = transport.paced if paced is None else paced
         self.rx = UartRx(baud, self.paced)
@@ -59,6 +63,8 @@ class WirePort:
         wire-completion times (the receive model).  At another line rate than ours the
         bytes are what our UART makes of them (``uart.resample``)."""
         self._check_baud()
+        if self.adapter is not None:
+            r = self.adapter.to_device(r)
         if self.line_baud is not None and self.line_baud != self.baud:
             data, _t, fe = resample(data, self.line_baud, self.baud)
             self.framing_errors += fe
@@ -95,13 +101,16 @@ class WirePort:
             data, offsets, fe = resample(data, self.baud, self.line_baud)
             self.framing_errors += fe
             times = [s0 + o for o in offsets]
+        wire_times = times
+        if self.adapter is not None:
+            times = self.adapter.to_host(times, self.t_byte)
         if self.coalesce and data:
             heapq.heappush(self._heap, (times[-1], next(self._seq), bytes(data)))
         else:
             for b, t in zip(data, times, strict=True):
                 heapq.heappush(self._heap, (t, next(self._seq), bytes([b])))
         self._arm()
-        return times
+        return wire_times
 
     # The transmitter is a chain of timer callbacks, not a task: one TimerHandle per byte
     # time, no future or coroutine switch (per byte, that was most of the rig's CPU).

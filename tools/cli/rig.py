@@ -25,6 +25,15 @@ from tools.args import nonneg_float, positive_int
 from tools.cli.links import check_links_dir, make_links, remove_links
 
 
+def adapter_spec(text: str) -> str:
+    from protocols.uart import parse_adapter
+    try:
+        parse_adapter(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
 def fw_latency(text: str) -> tuple[float, float]:
     parts = text.split(",")
     try:
@@ -49,6 +58,10 @@ def add_rig_arguments(p: argparse.ArgumentParser) -> None:
                    help="inject a fault (repeatable): drop=P flip=P garbage=P split=P[@MS] "
                         "delay=P[@MS] freeze=S+D hdg_invalid=S+D pos_lost=S+D")
     p.add_argument("--fault-seed", type=int, default=0, help="seed of the fault injector")
+    p.add_argument("--adapter", type=adapter_spec, default="none", metavar="NAME[:OPT=V]",
+                   help="what sits between the boards and the master: none (a 16550A; "
+                        "none:trigger=8 as Linux sets it), ftdi (latency timer 16 ms; "
+                        "ftdi:latency=1); docs/protocol.md, Adapters")
     p.add_argument("--fault-log", metavar="FILE", help="write every injected fault as JSON lines")
 
 
@@ -100,9 +113,10 @@ def rig_config(args: argparse.Namespace, **extra) -> RigConfig:
             log = open(args.fault_log, "w")  # noqa: SIM115
         except OSError as e:
             raise ConfigError(f"--fault-log {args.fault_log}: {e.strerror}") from None
+    from protocols.uart import parse_adapter
     return RigConfig(scenario=scenario, seed=args.seed, baud=args.baud,
                      fw_latency_s=args.fw_latency_ms, faults=faults, fault_seed=args.fault_seed,
-                     fault_log=log, **extra)
+                     fault_log=log, adapter=parse_adapter(args.adapter), **extra)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -157,8 +171,10 @@ async def serve(cfg: RigConfig, links: str | None, duration: float,
             ready["rfc2217"] = {n: s.url for n, s in zip(("com1", "com2"), servers, strict=True)}
         sys.stdout.write(json.dumps(ready) + "\n")
         sys.stdout.flush()
+        via = (f"; adapter {cfg.adapter.describe()}" if cfg.adapter is not None
+               and cfg.adapter.changes_timing else "")
         print(f"hil rig: scenario {cfg.scenario.name}, {cfg.baud} baud; COM1 {rig.paths['com1']}, "
-              f"COM2 {rig.paths['com2']}; Ctrl-C to stop", file=sys.stderr)
+              f"COM2 {rig.paths['com2']}{via}; Ctrl-C to stop", file=sys.stderr)
         if duration > 0:
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(stop.wait(), duration)

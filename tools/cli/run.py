@@ -82,7 +82,7 @@ def main(args: argparse.Namespace) -> int:
                 "--truth", str((out / "truth.csv").resolve()),
                 "--baud", str(args.baud),
                 "--fw-latency-ms", ",".join(str(v * 1000) for v in args.fw_latency_ms),
-                "--fault-seed", str(args.fault_seed)]
+                "--fault-seed", str(args.fault_seed), "--adapter", args.adapter]
     if args.seed is not None:
         rig_args += ["--seed", str(args.seed)]
     for f in args.fault:
