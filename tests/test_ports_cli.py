@@ -93,3 +93,61 @@ def test_a_holder_and_a_refused_permission_are_named(pty_path, monkeypatch):
     r = check(pty_path)
     assert r.openable is False
     assert any(f.startswith(f"sudo usermod -aG {r.group} $USER") for f in r.fixes)
+
+
+def test_can_interfaces_on_a_fake_sysfs_tree(tmp_path):
+    from tools.portcheck import can_interfaces, vcan_available
+    for name, kind, state, rate in (("can0", "280", "up", "500000"), ("eth0", "1", "up", None),
+                                    ("vcan0", "280", "unknown", None)):
+        d = tmp_path / "class" / "net" / name
+        d.mkdir(parents=True)
+        (d / "type").write_text(kind + "\n")
+        (d / "operstate").write_text(state + "\n")
+        if rate:
+            (d / "can_bittiming").mkdir()
+            (d / "can_bittiming" / "bitrate").write_text(rate + "\n")
+    got = can_interfaces(str(tmp_path))
+    assert got == [{"interface": "can0", "state": "up", "bitrate": 500000, "virtual": False},
+                   {"interface": "vcan0", "state": "unknown", "bitrate": None, "virtual": True}]
+    mods = tmp_path / "modules"
+    (mods / "kernel" / "drivers" / "net" / "can").mkdir(parents=True)
+    assert not vcan_available(str(mods))
+    (mods / "kernel" / "drivers" / "net" / "can" / "vcan.ko.xz").write_bytes(b"")
+    assert vcan_available(str(mods))
+
+
+def test_no_can_interface_is_one_clear_message():
+    p = hil("--can")
+    if p.returncode == 0:
+        pytest.skip("this machine has a CAN interface")
+    assert p.returncode == 1 and "no CAN interface on this machine" in p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_loopback_measures_a_wired_port_and_refuses_an_unwired_one(pty_path):
+    """A pty whose other end echoes is TX wired to RX; one nobody echoes is not."""
+    import threading
+    m, s = os.openpty()
+    stop = threading.Event()
+
+    def echo() -> None:
+        import select
+        while not stop.is_set():
+            r, _, _ = select.select([m], [], [], 0.05)
+            if r:
+                os.write(m, os.read(m, 64))
+    th = threading.Thread(target=echo, daemon=True)
+    th.start()
+    try:
+        p = hil("--loopback", os.ttyname(s), "--json")
+    finally:
+        stop.set()
+        th.join(2)
+        os.close(m)
+        os.close(s)
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    assert r["1 byte"]["wire_ms"] == pytest.approx(1.042, abs=0.001)
+    assert r["5-byte frame"]["rtt_ms_p50"] > 0 and r["cycle_fits"] is True
+    q = hil("--loopback", pty_path)
+    assert q.returncode == 1 and "is TX wired to RX?" in q.stderr

@@ -157,3 +157,68 @@ def list_ports() -> list[dict[str, str]]:
     from serial.tools import list_ports as lp
     return [{"port": p.device, "description": p.description or "", "hwid": p.hwid or ""}
             for p in sorted(lp.comports(), key=lambda p: p.device)]
+
+
+ARPHRD_CAN = 280
+
+
+def can_interfaces(sysfs: str = "/sys") -> list[dict[str, Any]]:
+    """CAN network interfaces (type 280 in /sys/class/net), with bitrate and state."""
+    out = []
+    net = Path(sysfs) / "class" / "net"
+    for d in sorted(net.iterdir()) if net.is_dir() else []:
+        if _read(d / "type") != str(ARPHRD_CAN):
+            continue
+        rate = _read(d / "can_bittiming" / "bitrate")
+        out.append({"interface": d.name, "state": _read(d / "operstate") or "?",
+                    "bitrate": int(rate) if rate and rate.isdigit() else None,
+                    "virtual": d.name.startswith("vcan")})
+    return out
+
+
+def vcan_available(modules: str = f"/lib/modules/{os.uname().release}") -> bool:
+    """Whether the kernel has a vcan module to load (built in counts too)."""
+    root = Path(modules)
+    if (root / "modules.builtin").exists() and "vcan.ko" in (_read(root / "modules.builtin")
+                                                            or ""):
+        return True
+    return any(root.glob("kernel/drivers/net/can/vcan.ko*"))
+
+
+def loopback(path: str, baud: int = 9600, rounds: int = 20) -> dict[str, Any]:
+    """With TX wired to RX: the round trip of 1 byte and of a 5-byte frame against their
+    wire time, and whether a 20 ms cycle (a 13.0 ms exchange) still fits with the
+    overhead measured."""
+    import statistics
+    import time
+
+    import serial
+
+    t_byte = 10 / baud
+    res: dict[str, Any] = {"port": path, "baud": baud}
+    with serial.Serial(path, baud, timeout=0.2, exclusive=True) as s:
+        s.reset_input_buffer()
+        for label, data in (("1 byte", b"\x55"), ("5-byte frame", b"\xa5\x00\x00\x00\x5b")):
+            rtts = []
+            for _ in range(rounds):
+                t0 = time.perf_counter()
+                s.write(data)
+                got = b""
+                while len(got) < len(data):
+                    chunk = s.read(len(data) - len(got))
+                    if not chunk:
+                        break
+                    got += chunk
+                if got != data:
+                    raise OSError(f"sent {data.hex(' ')}, read back "
+                                  f"{got.hex(' ') or 'nothing'} (is TX wired to RX?)")
+                rtts.append(time.perf_counter() - t0)
+            med = statistics.median(rtts)
+            res[label] = {"rtt_ms_p50": round(med * 1000, 3),
+                          "rtt_ms_max": round(max(rtts) * 1000, 3),
+                          "wire_ms": round(len(data) * t_byte * 1000, 3),
+                          "overhead_ms": round((med - len(data) * t_byte) * 1000, 3)}
+    over = max(0.0, res["5-byte frame"]["overhead_ms"])
+    res["exchange_ms_estimate"] = round(13.0 + over, 3)
+    res["cycle_fits"] = 13.0 + over < 20.0
+    return res
