@@ -14,6 +14,7 @@ from typing import Any
 
 import can
 
+from protocols.errors import ConfigError
 from protocols.link import Clock
 from protocols.link.canbus import CanGateway, CanPort, MemoryCanBus, PythonCanPort
 from protocols.link.clock import cancel_and_wait
@@ -91,7 +92,7 @@ def open_writer(path: str) -> Any:
         return can.ASCWriter(path)
     if path.endswith(".log"):
         return can.CanutilsLogWriter(path)
-    raise ValueError(f"bus log {path}: use .log (candump) or .asc (Vector ASC)")
+    raise ConfigError(f"bus log {path}: use .log (candump) or .asc (Vector ASC)")
 
 
 class CanRig:

@@ -116,7 +116,7 @@ class Rig:
                 self.user_ends[name] = user_end
                 self.paths[name] = f"memory:{name}"
             else:
-                pty = PtyTransport()
+                pty = PtyTransport(cfg.baud)
                 tr = pty
                 self.paths[name] = pty.path
             self._transports.append(tr)

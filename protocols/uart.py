@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 
+from .errors import ConfigError
+
 BITS_PER_BYTE = 10  # 8N1: start, 8 data, stop
 
 
@@ -144,7 +146,7 @@ class Adapter:
     def __init__(self, name: str = "none", *, latency_s: float = 0.016, trigger: int = 1
                  ) -> None:
         if name not in ADAPTERS:
-            raise ValueError(f"unknown adapter {name!r}; known: {', '.join(ADAPTERS)}")
+            raise ConfigError(f"unknown adapter {name!r}; known: {', '.join(ADAPTERS)}")
         self.name = name
         self.latency_s = latency_s
         self.trigger = trigger
@@ -196,7 +198,7 @@ ADAPTERS = ("none", "ftdi")
 
 
 def parse_adapter(spec: str) -> Adapter:
-    """``none``, ``none:trigger=8``, ``ftdi``, ``ftdi:latency=1``; ValueError if bad."""
+    """``none``, ``none:trigger=8``, ``ftdi``, ``ftdi:latency=1``; ConfigError if bad."""
     name, _, opts = spec.partition(":")
     kw: dict[str, float | int] = {}
     for opt in filter(None, opts.split(",")):
@@ -215,9 +217,9 @@ def parse_adapter(spec: str) -> Adapter:
             else:
                 raise KeyError(key)
         except KeyError:
-            raise ValueError(f"--adapter {spec!r}: {name} has no option {key!r} (ftdi:latency=MS, "
-                             f"none:trigger=N)") from None
+            raise ConfigError(f"--adapter {spec!r}: {name} has no option {key!r} "
+                              f"(ftdi:latency=MS, none:trigger=N)") from None
         except ValueError:
-            raise ValueError(f"--adapter {spec!r}: ftdi's latency timer is 1-255 ms, a 16550's "
-                             f"trigger level 1, 4, 8 or 14") from None
+            raise ConfigError(f"--adapter {spec!r}: ftdi's latency timer is 1-255 ms, a 16550's "
+                              f"trigger level 1, 4, 8 or 14") from None
     return Adapter(name, **kw)  # type: ignore[arg-type]

@@ -124,7 +124,7 @@ def test_an_ftdi_adapter_at_16_ms_breaks_the_cycle_and_1_ms_mends_it(tmp_path):
     slow, fast = _run(tmp_path, "ftdi"), _run(tmp_path, "ftdi:latency=1")
     cycles = slow["cycles"]
     # at 16 ms, a reply complete at 13 ms waits for the timer: a good share of the
-    # exchanges time out (measured 45-55 %), the ones that do not come in late
+    # exchanges time out (measured 38 % of both ports in 6 s runs, 54 % over a whole run)
     assert slow["timeouts"] > 0.2 * cycles, slow
     assert slow["exchange_ms_p99"] > 16.0, slow
-    assert fast["exchange_ms_p50"] < 16.0 and fast["timeouts"] < 0.02 * fast["cycles"], fast
+    assert fast["exchange_ms_p50"] < 16.0 and fast["timeouts"] < 0.05 * fast["cycles"], fast

@@ -36,7 +36,7 @@ async def run_client(path: str, request: bytes, n_rep: int, rounds: int, gap_s: 
 
 
 async def _exchange_series(baud: int, n_req: int, n_rep: int, rounds: int, t_fw: float):
-    emu = PtyTransport()
+    emu = PtyTransport(baud)
     port = WirePort(emu, baud)
     loop = asyncio.get_running_loop()
 

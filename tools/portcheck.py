@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from protocols.errors import LinkError
 from protocols.link.transport import _cmdline, lock_holders
 
 TIOCGSERIAL = 0x541E
@@ -210,7 +211,7 @@ def loopback(path: str, baud: int = 9600, rounds: int = 20) -> dict[str, Any]:
                         break
                     got += chunk
                 if got != data:
-                    raise OSError(f"sent {data.hex(' ')}, read back "
+                    raise LinkError(f"sent {data.hex(' ')}, read back "
                                   f"{got.hex(' ') or 'nothing'} (is TX wired to RX?)")
                 rtts.append(time.perf_counter() - t0)
             med = statistics.median(rtts)

@@ -160,12 +160,17 @@ class PtyTransport(Transport):
 
     paced = True
 
-    def __init__(self) -> None:
+    def __init__(self, baud: int = 9600) -> None:
+        """The line starts at ``baud`` (a new pty is at 38400): a program that opens it and
+        sets no rate is at the board's, as on a serial port that was left at it."""
         super().__init__()
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave, termios.TCSANOW)
         attrs = termios.tcgetattr(self._slave)
         attrs[3] &= ~(termios.ECHO | termios.ICANON)
+        speed = getattr(termios, f"B{baud}", None)
+        if speed is not None:
+            attrs[4] = attrs[5] = speed
         termios.tcsetattr(self._slave, termios.TCSANOW, attrs)
         self.path = os.ttyname(self._slave)
         self.name = self.path

@@ -50,6 +50,8 @@ class WirePort:
         self.line_baud: int | None = None
         self.framing_errors = 0  # bytes the receiving UART (either side) dropped
         self.on_baud: Callable[[int, int], None] | None = None  # (theirs, ours), on a change
+        # only a transport that can tell is asked (a pty), once per chunk received
+        self._reads_baud = type(transport).line_baud is not Transport.line_baud
         # capture hooks: (data, wire-completion times), received and scheduled to send
         self.on_rx: Callable[[bytes, list[float]], None] | None = None
         self.on_tx: Callable[[bytes, list[float]], None] | None = None
@@ -74,6 +76,8 @@ class WirePort:
         return data, times
 
     def _check_baud(self) -> None:
+        if not self._reads_baud:
+            return
         b = self.transport.line_baud()
         if b is not None and b != self.line_baud:
             self.line_baud = b

@@ -87,7 +87,7 @@ async def serve(args: argparse.Namespace, per_port: dict) -> int:  # noqa: ANN00
                     raise ConfigError(f"--{n}: {e}") from None
                 paths[n] = given
             else:
-                pty = PtyTransport()
+                pty = PtyTransport(args.baud)
                 trs[n], paths[n] = pty, pty.path
     except BaseException:
         for t in trs.values():

@@ -74,7 +74,7 @@ async def tap(args: argparse.Namespace, ports: dict[str, str]) -> int:
         for b in boards.values():
             b.close()
         raise
-    masters = {n: PtyTransport() for n in ports}
+    masters = {n: PtyTransport(args.baud) for n in ports}
     gc.collect()
     gc.freeze()  # a full collection over everything loaded would stall the forwarding
     loop = asyncio.get_running_loop()
