@@ -85,6 +85,7 @@ class Rig:
         self.scripted: dict[str, ScriptedFaults] = {}
         self._runner_tasks: dict[str, asyncio.Task[None]] = {}
         self.killed: dict[str, float] = {}  # port -> when ``kill`` closed it
+        self._mismatched: set[str] = set()  # ports whose master side is at another rate
 
     async def start(self) -> None:
         cfg = self.cfg
@@ -161,9 +162,14 @@ class Rig:
         """Said once per change: the master's side of the pty set another rate than the
         board's (a pty carries the number, so the boards honour it: ``uart.resample``)."""
         board = "board I" if port == "com1" else "board II"
+        mismatched = self._mismatched
         if theirs == ours:
+            if port not in mismatched:  # as it should be: nothing to say
+                return
+            mismatched.discard(port)
             msg = f"{port.upper()}: the master's side is at {theirs} baud, as {board}"
         else:
+            mismatched.add(port)
             msg = (f"{port.upper()}: the master's side is at {theirs} baud, {board} at {ours}: "
                    f"both UARTs see wrong bytes and framing errors")
         self.fault_log.add(self.clock.now(), port, "line_baud", master=theirs, board=ours)
