@@ -61,7 +61,7 @@ def test_our_master_passes_every_clause_with_junit(tmp_path):
     res = outcome_lines(p.stdout)
     assert res == {c: "PASS" for c in ALL}
     assert {"ICD4.period", "ICD4.concurrency"} <= set(res)
-    assert all(c.split(".")[0] in ("ICD2", "ICD3", "ICD4") for c in res)
+    assert all(c.split(".")[0] in ("ICD1", "ICD2", "ICD3", "ICD4") for c in res)
     root = ET.parse(junit).getroot()
     names = [tc.get("name") for tc in root.iter("testcase")]
     assert sorted(names) == sorted(ALL) and root.get("failures") == "0"
@@ -157,7 +157,8 @@ def test_boards_on_real_ports_certify_a_master_on_the_far_end():
                 break
     assert p.returncode == 0, p.stdout + p.stderr
     res = outcome_lines(p.stdout)
-    assert res == {c: "PASS" for c in ALL}
+    # a real line carries no setting to read: that one clause is skipped, with the reason
+    assert res == {c: "SKIP" if c == "ICD1.line-settings" else "PASS" for c in ALL}
     dies = next(ln for ln in p.stdout.splitlines() if "ICD4.board-dies" in ln)
     assert "giving up" in dies and "within 10 s" in dies
 
