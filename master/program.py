@@ -80,6 +80,21 @@ class MasterConfig:
     log: Callable[[str], None] = field(default=lambda _m: None)
 
 
+class PortStatus(NamedTuple):
+    name: str
+    exchange_ms_p50: float | None  # of the last 50 exchanges
+    timeouts: int
+    checksum_errors: int
+    down: bool
+
+
+class MasterStatus(NamedTuple):
+    elapsed_s: float
+    cycles: int
+    goal_distance_m: float | None  # None until the first cycle
+    ports: tuple[PortStatus, ...]
+
+
 @dataclass
 class MasterResult:
     goal_reached: bool
@@ -225,6 +240,8 @@ class Master:
         self.stop_sent = False
         self._seq = 0
         self._progress = (0, 0, 0.0)  # cycles, missed periods, largest odometry step
+        self._dgoal: float | None = None  # the EKF's distance to the goal, last cycle
+        self._t_start: float | None = None
         self._compute_ms: list[float] = []
         self._cycle_ms: list[float] = []
         self._pos_offset = (0.0, 0.0)  # position sensor to world, re-anchored after POS_LOST
@@ -232,6 +249,19 @@ class Master:
 
     def log(self, msg: str) -> None:
         self.cfg.log(msg)
+
+    def status(self) -> MasterStatus:
+        """What a live view shows, cheap to read at any moment (a few list reads): no
+        lock, no copy of the statistics."""
+        t = 0.0 if self._t_start is None else self.clock.now() - self._t_start
+        ports = []
+        for drv in (self.b1, self.b2):
+            st = drv.stats
+            recent = st.exchange_ms[-50:]
+            p50 = sorted(recent)[len(recent) // 2] if recent else None
+            ports.append(PortStatus(drv.name, p50, st.timeouts, st.checksum_errors,
+                                    st.link_down))
+        return MasterStatus(t, self._progress[0], self._dgoal, tuple(ports))
 
     def _peek_seq(self) -> int:
         """The SEQ of the next command; it is used up only when a command goes out, so SEQ
@@ -485,7 +515,7 @@ class Master:
         cfg, ekf = self.cfg, self.ekf
         assert ekf is not None
         x, y, th = ekf.x.tolist()
-        c.dgoal = dgoal = math.hypot(cfg.goal[0] - x, cfg.goal[1] - y)
+        c.dgoal = dgoal = self._dgoal = math.hypot(cfg.goal[0] - x, cfg.goal[1] - y)
         theta_g = math.atan2(cfg.goal[1] - y, cfg.goal[0] - x)
         pts = self.vision.latest()
         if pts is not self._seen:  # a new frame (the sources hand the same one again)
@@ -512,7 +542,7 @@ class Master:
 
     def _failed(self, reason: str) -> MasterResult:
         r = self._result(False, f"error: {reason}")
-        r.time_s = r.t_end - self._t_start
+        r.time_s = r.t_end - (self._t_start if self._t_start is not None else r.t_end)
         return r
 
     def _result(self, reached: bool, reason: str) -> MasterResult:

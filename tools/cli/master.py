@@ -13,6 +13,7 @@ from protocols.link import run
 from protocols.link.clock import try_realtime_priority
 from tools.args import nonneg_float, point, positive_int
 from tools.harness.ports import run_master
+from tools.report import LiveLine
 
 EXIT_STATUSES = ("exit status: 0 goal reached, 1 runtime failure (a link lost, a port "
                  "missing), 2 usage error, 3 time limit, 130 stopped (SIGINT, SIGTERM)")
@@ -34,6 +35,8 @@ def refuse_ir_controller(name: str) -> None:
 
 
 def add_master_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quiet", action="store_true",
+                   help="no live status line (there is none when stderr is not a terminal)")
     p.add_argument("--telemetry", metavar="FILE", help="write the per-cycle telemetry CSV")
     p.add_argument("--pcap", metavar="FILE",
                    help="capture both ports, as the master sees them, to a pcapng file")
@@ -92,16 +95,18 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError(f"the following arguments are required: {', '.join(missing)}")
     refuse_ir_controller(args.controller)
     tel = open_telemetry(args.telemetry)
+    line = LiveLine("hil master", lambda: "", enabled=False if args.quiet else None)
     cfg = MasterConfig(goal=args.goal, start=args.start, tolerance_m=args.tolerance,
                        time_limit_s=args.time_limit, avoidance=args.avoidance,
                        min_duty=args.min_duty, give_up_s=args.give_up_s, telemetry=tel,
-                       log=stderr_log, controller=args.controller, baud=args.baud)
+                       log=line.say, controller=args.controller, baud=args.baud)
     try_realtime_priority()
     from master.kernels import defer_compilation  # numba: only for a master that runs
     defer_compilation()
     try:
-        res: MasterResult | None = run(lambda: run_master(cfg, args.com1, args.com2,
-                                                          args.vision, args.baud, args.pcap))
+        res: MasterResult | None = run(lambda: run_master(
+            cfg, args.com1, args.com2, args.vision, args.baud, args.pcap,
+            watch=line.watch if line.enabled else None))
         failure = None
     except MasterError as e:
         res, failure = e.result, str(e)

@@ -30,7 +30,7 @@ from tools.cli.rig import add_rig_arguments, rig_config
 from tools.harness.config import master_config_for
 from tools.harness.ports import run_master
 from tools.harness.rigproc import RigChild, RigError
-from tools.report import quantile
+from tools.report import LiveLine, quantile
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -94,6 +94,10 @@ def main(args: argparse.Namespace) -> int:
     try:
         with rig:
             progress = _Progress(not args.json)
+            line = LiveLine("hil run", lambda: "",
+                            enabled=False if (args.quiet or args.json) else None)
+            if line.enabled:
+                progress.log = line.say  # type: ignore[method-assign]
             limit = {} if args.time_limit is None else {"time_limit_s": args.time_limit}
             cfg = master_config_for(scenario, avoidance=args.avoidance, min_duty=args.min_duty,
                                     give_up_s=args.give_up_s, telemetry=tel,
@@ -104,7 +108,8 @@ def main(args: argparse.Namespace) -> int:
             defer_compilation()
             info = rig.info
             res = run_loop(lambda: run_master(cfg, info["com1"], info["com2"], info["vision"],
-                                              args.baud, args.pcap))
+                                              args.baud, args.pcap,
+                                              watch=line.watch if line.enabled else None))
     except MasterError as e:
         res, failure = e.result, str(e)
     except RigError as e:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import signal
+from collections.abc import Awaitable, Callable
 from typing import Any
 
 from master.program import Master, MasterConfig, MasterError, MasterResult
@@ -16,7 +18,9 @@ from tools.process import frozen_heap
 
 
 async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None,
-                     baud: int, pcap: str | None = None) -> MasterResult:
+                     baud: int, pcap: str | None = None,
+                     watch: Callable[[Master], Awaitable[None]] | None = None
+                     ) -> MasterResult:
     """Open everything, then run.  A port that cannot be opened (missing, no permission)
     is a runtime failure, MasterError (exit 1): the command was right, the machine is
     not; nothing has moved."""
@@ -46,12 +50,17 @@ async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None
         t2 = CapturingTransport(t2, capture, "com2", baud)
     m = Master(cfg, t1, t2, src)
     loop = asyncio.get_running_loop()
+    watcher = asyncio.ensure_future(watch(m)) if watch is not None else None
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, m.stop_requested.set)
     try:
         with frozen_heap():
             return await m.run()
     finally:
+        if watcher is not None:
+            watcher.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await watcher
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(sig)
         await src.close()
