@@ -99,13 +99,13 @@ class WirePort:
             times = [max(start, self.tx.busy_until - len(data) * self.t_byte)] * len(data)
         if self.on_tx is not None:
             self.on_tx(data, times)  # what the board put on its wire
+        wire_times = times
         if self.line_baud is not None and self.line_baud != self.baud and data:
             # what the other side's UART makes of it, each byte when its stop bit is read
             s0 = times[0] - self.t_byte
             data, offsets, fe = resample(data, self.baud, self.line_baud)
             self.framing_errors += fe
             times = [s0 + o for o in offsets]
-        wire_times = times
         if self.adapter is not None:
             times = self.adapter.to_host(times, self.t_byte)
         if self.coalesce and data:
