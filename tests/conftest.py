@@ -34,3 +34,17 @@ def pytest_asyncio_loop_factories(config, item):  # noqa: ANN001 - pytest-asynci
 @pytest.fixture(scope="session")
 def icd_vectors() -> dict:
     return json.loads((DATA / "icd_vectors.json").read_text())
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_kernels() -> None:
+    """numba's cache filled before any test spawns a master or a rig.  On a fresh clone a
+    spawned master compiles its kernels in the background (master.kernels), and that
+    compilation, on a 2-core host, split the tap test's replies on the wire in both its
+    attempts (a clean-clone run in session 6); the second run of a process loads them
+    from the cache in 0.2 s."""
+    import master.kernels
+    import sim.kernel
+
+    master.kernels.warm_up()
+    sim.kernel.warm_up()
