@@ -416,6 +416,12 @@ DIST_MF = {"Z": left(0.0, 1.0), "N": tri(0.0, 1.0, 2.0), "M": tri(1.0, 2.0, 3.0)
 # Fig. 10 ticks -100..100 %: output set centres (only centres matter to eq. 23).
 SPEED_CENTRES = {"FSBW": -100.0, "BW": -60.0, "SLBW": -30.0, "S": 0.0, "SLFW": 30.0,
                  "FW": 60.0, "FSFW": 100.0}
+#: the same sets as membership functions, for a centroid Mamdani (the bench against
+#: scikit-fuzzy, the engine's tests): Fig. 10's ticks, shoulders at the ends
+SPEED_MF = {"FSBW": left(-100, -60), "BW": tri(-100, -60, -30), "SLBW": tri(-60, -30, 0),
+            "S": tri(-30, 0, 30), "SLFW": tri(0, 30, 60), "FW": tri(30, 60, 100),
+            "FSFW": right(60, 100)}
+SPEED_UNIVERSE = np.linspace(-100, 100, 201)
 TABLE3_RIGHT = {
     "Z": ["S", "S", "S", "S", "S", "S", "S"],
     "N": ["FSFW", "FW", "SLFW", "SLFW", "S", "S", "S"],

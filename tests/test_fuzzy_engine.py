@@ -11,6 +11,8 @@ from hypothesis import strategies as st
 from master.fuzzy import (
     DIST_MF,
     SPEED_CENTRES,
+    SPEED_MF,
+    SPEED_UNIVERSE,
     TABLE3_RIGHT,
     THETA_MF,
     THETA_SETS,
@@ -26,10 +28,7 @@ from master.fuzzy import (
 )
 from protocols.errors import ConfigError
 
-OUT_MF = {"FSBW": left(-100, -60), "BW": tri(-100, -60, -30), "SLBW": tri(-60, -30, 0),
-          "S": tri(-30, 0, 30), "SLFW": tri(0, 30, 60), "FW": tri(30, 60, 100),
-          "FSFW": right(60, 100)}
-U = np.linspace(-100, 100, 201)
+OUT_MF, U = SPEED_MF, SPEED_UNIVERSE
 
 
 def _rules(table):

@@ -11,22 +11,18 @@ import numpy as np
 
 from master.fuzzy import (
     DIST_MF,
+    SPEED_MF,
+    SPEED_UNIVERSE,
     TABLE3_RIGHT,
     TABLE4_LEFT,
     THETA_MF,
     THETA_SETS,
     Mamdani,
     Rule,
-    left,
-    right,
-    tri,
 )
 from tools.report import emit_json, table
 
-OUT_MF = {"FSBW": left(-100, -60), "BW": tri(-100, -60, -30), "SLBW": tri(-60, -30, 0),
-          "S": tri(-30, 0, 30), "SLFW": tri(0, 30, 60), "FW": tri(30, 60, 100),
-          "FSFW": right(60, 100)}
-U = np.linspace(-100, 100, 201)
+OUT_MF, U = SPEED_MF, SPEED_UNIVERSE
 
 
 def ours():
