@@ -191,10 +191,20 @@ def test_every_speed_trick_switched_off_gives_the_same_run():
         got: list = []
         run_virtual(sc, telemetry=got)
         return [repr(tuple(r)[:-1]) for r in got[1:]]
+    import firmware_emu.rig as rig
+    import master.estimation as est
+
     base = rows()
     assert len(base) > 100
-    timer, fast = clock._Timer, board1.COMMAND.fast
+    before = {"struct-plans": board1.COMMAND.fast, "virtual-heap": clock.new_loop,
+              "fast-timer": clock._Timer, "ekf-jit": est.kernels, "scalar-engine": rig.Simulator}
+    now = {"struct-plans": lambda: board1.COMMAND.fast, "virtual-heap": lambda: clock.new_loop,
+           "fast-timer": lambda: clock._Timer, "ekf-jit": lambda: est.kernels,
+           "scalar-engine": lambda: rig.Simulator}
+    assert set(before) == set(TRICKS)
     for t in TRICKS:
         with _off(t):
+            if before[t] is not None:  # (the fast timer is off already on other Pythons)
+                assert now[t]() is not before[t], f"{t}: the switch changed nothing"
             assert rows() == base, t
-    assert clock._Timer is timer and board1.COMMAND.fast is fast
+        assert now[t]() is before[t], f"{t}: not switched back"

@@ -17,6 +17,7 @@ import time
 import tty
 from collections import deque
 from collections.abc import Callable
+from typing import Any
 
 import serial
 
@@ -257,21 +258,14 @@ class SerialTransport(Transport):
     def __init__(self, url: str, baud: int = 9600, paced: bool | None = None) -> None:
         super().__init__()
         self.name = url
-        # a device is opened exclusively (flock, as pyserial does it): a second master, or a
-        # rig and a master on the same real port, is refused and told who holds it
-        excl = {"exclusive": True} if "://" not in url else {}
         try:
             try:
-                self._ser = serial.serial_for_url(url, baudrate=baud, timeout=0,
-                                                  write_timeout=2.0, **excl)
+                self._ser = open_serial(url, baudrate=baud, timeout=0, write_timeout=2.0)
             except NotImplementedError:  # rfc2217:// has no write timeout
-                self._ser = serial.serial_for_url(url, baudrate=baud, timeout=0, **excl)
+                self._ser = open_serial(url, baudrate=baud, timeout=0)
+        except PortBusy:
+            raise
         except (serial.SerialException, ValueError, OSError) as e:
-            if "exclusively lock" in str(e):
-                holders = lock_holders(url)
-                who = ", ".join(f"PID {p} ({_cmdline(p)})" for p in holders) or "another process"
-                raise PortBusy(f"{url} is in use by {who}", port=url,
-                               holders=tuple(holders)) from e
             raise LinkError(f"cannot open {url}: {_reason(e)}", port=url) from e
         self.paced = (not _is_real_uart(url)) if paced is None else paced
         self._loop = asyncio.get_running_loop()
@@ -346,6 +340,20 @@ class SerialTransport(Transport):
             self._ser.close()
         except Exception:  # noqa: BLE001
             pass
+
+
+def open_serial(url: str, **kw: Any) -> serial.SerialBase:
+    """``serial.serial_for_url``, a device opened exclusively (flock, as pyserial does it):
+    a second master, or a rig and a master on the same real port, gets ``PortBusy`` naming
+    who holds it.  A URL (socket://, rfc2217://...) has no lock to take."""
+    try:
+        return serial.serial_for_url(url, **kw, **({} if "://" in url else {"exclusive": True}))
+    except (serial.SerialException, OSError) as e:
+        if "exclusively lock" not in str(e):
+            raise
+        holders = lock_holders(url)
+        who = ", ".join(f"PID {p} ({_cmdline(p)})" for p in holders) or "another process"
+        raise PortBusy(f"{url} is in use by {who}", port=url, holders=tuple(holders)) from e
 
 
 def lock_holders(path: str) -> list[int]:

@@ -23,7 +23,7 @@ import serial
 from protocols import board1, board2, icd
 from protocols.board1 import Command
 from protocols.errors import LinkError, PortBusy
-from protocols.link.transport import lock_holders
+from protocols.link.transport import open_serial
 from protocols.numeric import unwrap16
 
 # -- budgets (seconds), with the tolerances measured on the dev machine -------------------
@@ -69,14 +69,10 @@ class Port:
         self.name = name
         self.url = url
         try:
-            self.ser = serial.serial_for_url(url, baudrate=baud, timeout=0,
-                                             **({} if "://" in url else {"exclusive": True}))
+            self.ser = open_serial(url, baudrate=baud, timeout=0)
+        except PortBusy as e:
+            raise PortBusy(f"{name} {e}", port=url, holders=e.holders) from e
         except (serial.SerialException, ValueError, OSError) as e:
-            if "exclusively lock" in str(e):
-                holders = lock_holders(url)
-                raise PortBusy(f"{name} {url} is in use by "
-                               + (", ".join(f"PID {p}" for p in holders) or "another process"),
-                               port=url, holders=tuple(holders)) from e
             raise LinkError(f"cannot open {name} {url}: {e}", port=url) from e
 
     def drain(self, wait_s: float = 0.0) -> bytes:
