@@ -6,7 +6,6 @@ import math
 from typing import Protocol
 
 from protocols import icd
-from protocols.icd import M_PER_COUNT
 from sim import Simulator
 
 
@@ -119,5 +118,5 @@ class SimBackend:
 
     def position_counts(self, t: float) -> tuple[int, int, bool]:
         self._at(t)
-        x, y = self.sim.position_counts()
-        return math.floor(x / M_PER_COUNT), math.floor(y / M_PER_COUNT), self.sim.pos_lost
+        x, y = self.sim.position_world()
+        return math.floor(x + 1e-9), math.floor(y + 1e-9), self.sim.pos_lost

@@ -18,8 +18,15 @@ f_hat = theta^T xi(e_a), xi normalised Gaussian sets over the heading error
 e_a, adapted by theta' = gamma z xi (the sign that makes V = z^2/2 +
 |theta_err|^2/(2 gamma) decrease for z' = f + g w as written here), projected
 onto |theta| <= M; w = (-f - f_hat - k z) / g, plus the supervisory term
-u_s = -sgn(z) (|f_hat| + f_U) / g while |z| exceeds ``z_bar``.  When the
-target is not ahead (more than 90 degrees off), the robot turns on the spot.
+u_s = -sgn(z) (|f_hat| + f_U) / g (the paper's eq. 17: divided by g itself, so
+that its sign follows g's) while V > V_bar, V = z^2 / 2 being the part of the
+Lyapunov function one can measure (the rest holds the unknown optimal
+parameters).  One deviation from the paper, on purpose: f_hat approximates
+only the unknown part s(a) delta, the known nominal f is kept (the paper lets
+the fuzzy system approximate the whole f, which on y = 100 x spans +/- 100 v and
+would need a projection bound M a hundred times larger to be representable).
+When the target is not ahead (more than 90 degrees off), the robot turns on the
+spot.
 """
 
 from __future__ import annotations
@@ -82,7 +89,7 @@ class AdaptiveLineTracker:
     adaptive: bool = True
     M: float = 1.0  # projection bound on |theta|
     delta_max: float = 0.01  # the f_U bound comes from it
-    z_bar: float = 0.5  # supervisory term active beyond this |z|
+    V_bar: float = 0.125  # supervisory term active while z^2 / 2 exceeds it
     w_max: float = 1.5  # rad/s
     centres_deg: tuple[float, ...] = (-90, -60, -30, 0, 30, 60, 90)
     sigma_deg: float = 20.0
@@ -131,8 +138,8 @@ class AdaptiveLineTracker:
             if norm > self.M:
                 self.theta *= self.M / norm
         w = (-f - f_hat - self.k * z) / g
-        if self.adaptive and abs(z) > self.z_bar:
+        if self.adaptive and 0.5 * z * z > self.V_bar:
             f_u = abs(s) * self.delta_max
-            w += -math.copysign(1.0, z) * (abs(f_hat) + f_u) / abs(g)
+            w += -math.copysign(1.0, z) * (abs(f_hat) + f_u) / g
         w = max(-self.w_max, min(self.w_max, w))
         return self.v, w, z

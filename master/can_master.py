@@ -7,11 +7,13 @@ Frames with a wrong DLC or an unknown id are counted and ignored.
 
 Avoidance (Li & Zhang, target modification): each sonar k with a range d in
 (d_min, d_max) pushes with f = m - q (d - d_min), q = m / (d_max - d_min),
-away from its axis; the tangential part f_t of the sum (across the heading)
-drives the impedance B psi' + K psi = f_t (B = 0.5, K = 3); when an obstacle
-is straight ahead the normal part's sign picks the turning side (left); the
-target is rotated about the robot by psi and a new virtual line is drawn
-from C.
+away from its axis.  As the paper writes it (its eq. 25): the tangential part
+f_t of the sum, the one along the robot's motion (the push against it), drives
+the impedance B gamma' + K gamma = f_t (B = 0.5, K = 3), and gamma gives the
+rotation's magnitude; the normal part f_n, across the heading, gives its
+direction, psi = gamma sign(f_n): the target turns the way the obstacle pushes
+(an obstacle dead ahead, f_n = 0, keeps the last side, left at first).  The
+target is rotated about the robot by psi and a new virtual line is drawn from C.
 """
 
 from __future__ import annotations
@@ -63,6 +65,8 @@ class CanResult:
     lost_nodes: list[str]
     reaction_ms: list[float]
     commands: int
+    #: periods whose cycle ran a whole period or more late (a host stall)
+    missed_periods: int = 0
 
 
 class CanMaster:
@@ -79,6 +83,8 @@ class CanMaster:
         self.wrong_dlc = 0
         self.unknown_id = 0
         self.psi = 0.0
+        self.gamma_imp = 0.0  # the impedance's auxiliary variable: |psi|
+        self._side = 1.0  # the direction of the rotation, from f_n's sign
         self._bearings = [math.radians(b) for b in icd.SONAR_BEARINGS_DEG]
         self._pending_sonar: float | None = None
         self.reaction_ms: list[float] = []
@@ -133,13 +139,15 @@ class CanMaster:
         zs: list[tuple[float, float]] = []
         lost: list[str] = []
         reached, reason = False, "time limit"
-        seq, k = 0, 0
+        seq, k, late = 0, 0, 0
         started = False
         try:
             while True:
                 t_k = t0 + k * PERIOD_S
                 await self.clock.sleep_until(t_k, precise=False)
                 k += 1
+                if self.clock.now() - t_k >= PERIOD_S:
+                    late += 1
                 if self.stop.is_set():
                     reason = "stopped"
                     break
@@ -168,8 +176,11 @@ class CanMaster:
                 target = cfg.target
                 if cfg.avoid:
                     fx, fy = self._force()
-                    f_t = fy if abs(fy) > 1e-6 or fx >= 0 else abs(fx)  # ahead: turn left
-                    self.psi += PERIOD_S * (f_t - cfg.K * self.psi) / cfg.B
+                    f_t = max(0.0, -fx)  # along the motion: the push against it
+                    if abs(fy) > 1e-6:
+                        self._side = math.copysign(1.0, fy)
+                    self.gamma_imp += PERIOD_S * (f_t - cfg.K * self.gamma_imp) / cfg.B
+                    self.psi = self.gamma_imp * self._side
                     if abs(self.psi) > 1e-3:
                         dx, dy = target[0] - x, target[1] - y
                         c, s = math.cos(self.psi), math.sin(self.psi)
@@ -201,4 +212,5 @@ class CanMaster:
                                      "enable": 0})
             rx.cancel()
         return CanResult(reached, reason, self.clock.now() - t0, poses, zs, self.wrong_dlc,
-                         self.unknown_id, lost, self.reaction_ms, seq)
+                         self.unknown_id, lost, self.reaction_ms, seq,
+                         missed_periods=late)

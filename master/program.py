@@ -76,6 +76,9 @@ class MasterConfig:
     give_up_s: float = 3.0
     baud: int = 9600  # T_byte for the earliest a reply can complete (stale replies)
     sequential: bool = False  # service the ports one after the other (bench only)
+    #: the EKF given board II's position (False: the experiments' negative control, the
+    #: compass alone corrects the odometry)
+    ekf_uses_position: bool = True
     telemetry: IO[str] | list | None = None  # CSV text, or a list to append rows of values to
     log: Callable[[str], None] = field(default=lambda _m: None)
 
@@ -101,6 +104,8 @@ class MasterResult:
     reason: str
     cycles: int
     time_s: float
+    #: control periods that ran without both good replies by their deadline (a timeout or a
+    #: rejected reply on either port), plus the periods skipped whole (``skipped_periods``)
     missed_periods: int
     odometry: tuple[float, float, float]
     ekf: tuple[float, float, float]
@@ -115,6 +120,9 @@ class MasterResult:
     #: distance too)
     max_odometry_step_m: float = 0.0
     ekf_gated: dict[str, int] = field(default_factory=dict)
+    #: periods lost whole, the loop woken more than a period late (a host stall); their
+    #: cycles are not run, the schedule skips ahead
+    skipped_periods: int = 0
 
 
 class TelemetryRow(NamedTuple):
@@ -239,7 +247,7 @@ class Master:
         self.stop_requested = asyncio.Event()
         self.stop_sent = False
         self._seq = 0
-        self._progress = (0, 0, 0.0)  # cycles, missed periods, largest odometry step
+        self._progress = (0, 0, 0, 0.0)  # cycles, skipped, deadline misses, largest step
         self._dgoal: float | None = None  # the EKF's distance to the goal, last cycle
         self._t_start: float | None = None
         self._compute_ms: list[float] = []
@@ -396,7 +404,7 @@ class Master:
         assert self.odo is not None and self.ekf is not None
         cmd = board1.Command.stop(self._peek_seq())
         self._t0 = t0 = self.clock.now()
-        k = missed = 0
+        k = skipped = late = 0
         self._down_since: dict[str, float] = {}
         self._prev_counts = (self.b1.left_counts, self.b1.right_counts)
         self._max_step = 0.0
@@ -406,7 +414,7 @@ class Master:
             now = self.clock.now()
             if now > t_k + PERIOD_S:  # a whole period lost (host stall): skip ahead
                 skip = int((now - t_k) / PERIOD_S)
-                missed += skip
+                skipped += skip
                 k += skip
                 t_k = t0 + k * PERIOD_S
             await self.clock.sleep_until(t_k)
@@ -416,6 +424,8 @@ class Master:
             if t_k - t0 > self.cfg.time_limit_s:
                 break
             c = await self._exchange(k, t_k, cmd)
+            if c.r1 is None or c.r2 is None:
+                late += 1
             w0 = time.perf_counter()
             self._estimate(c)
             self._links(c)
@@ -430,7 +440,7 @@ class Master:
             if self._writer is not None or self._rows is not None:
                 self._telemetry(c)
             k += 1
-            self._progress = (k, missed, self._max_step)
+            self._progress = (k, skipped, late, self._max_step)
         return self._result(reached, reason)
 
     async def _exchange(self, k: int, t_k: float, cmd: board1.Command) -> _Cycle:
@@ -486,7 +496,7 @@ class Master:
             mx = my = mth = None
             if r2.pos_lost:
                 self._pos_lost_seen = True
-            else:
+            elif self.cfg.ekf_uses_position:
                 mx, my = self._position()
             if not r2.hdg_invalid:
                 mth = self.b2.heading  # as the driver judged it
@@ -547,14 +557,16 @@ class Master:
 
     def _result(self, reached: bool, reason: str) -> MasterResult:
         """The run's result so far (also for a run that ends in an error)."""
-        k, missed, max_step = self._progress
+        k, skipped, late, max_step = self._progress
         odo = tuple(float(v) for v in self.odo.x) if self.odo is not None else (math.nan,) * 3
         ekf = tuple(float(v) for v in self.ekf.x) if self.ekf is not None else (math.nan,) * 3
-        return MasterResult(reached, reason, k, 0.0, missed, odo, ekf,  # type: ignore[arg-type]
+        return MasterResult(reached, reason, k, 0.0, skipped + late, odo,  # type: ignore[arg-type]
+                            ekf,  # type: ignore[arg-type]
                             self.clock.now(), self.b1.stats.as_dict(), self.b2.stats.as_dict(),
                             self._compute_ms, self._cycle_ms, self.stop_sent,
                             max_odometry_step_m=max_step,
-                            ekf_gated=dict(self.ekf.gated) if self.ekf is not None else {})
+                            ekf_gated=dict(self.ekf.gated) if self.ekf is not None else {},
+                            skipped_periods=skipped)
 
     def _telemetry(self, c: _Cycle) -> None:
         """One row: the cycle's estimates, measurements, command and link state."""

@@ -47,16 +47,20 @@ def steps(n: int, k0: int, ja: int, dt: float,
           tg_l: float, tg_r: float, d0_l: float, d0_r: float, a_l: float, a_r: float,
           c_l: float, c_r: float, stick_l: bool, stick_r: bool, stiction: float,
           sig: float, sl0: float, sr0: float, ns_l: np.ndarray, ns_r: np.ndarray,
+          k_acc: float, k_turn: float,
           scale_l: float, scale_r: float, track: float,
           dmax: float, period: float, phase: float,
-          pos_on: bool, gain0: float, pslip: float, nsl: np.ndarray, nz: float,
-          nx: np.ndarray, ny: np.ndarray, pax: float, pay: float,
+          pos_on: bool, gain_f: float, gain_l: float, v_track: float, offset: float,
+          pslip: float, nsl: np.ndarray, nz: float,
+          nx: np.ndarray, ny: np.ndarray, pf: float, pl: float,
           lost_const: bool, lost_a: np.ndarray, lost_b: np.ndarray,
           x: float, y: float, th: float, phl: float, phr: float,
-          xs: np.ndarray, ys: np.ndarray, ths: np.ndarray) -> tuple:
+          xs: np.ndarray, ys: np.ndarray, ths: np.ndarray,
+          pfs: np.ndarray, pls: np.ndarray) -> tuple:
     """Steps k0+1 .. k0+n of constant wheel inputs; ``ja`` steps since the lag's anchor.
-    Fills ``xs``, ``ys``, ``ths`` with the pose after each step and returns
-    (x, y, th, phl, phr, pax, pay, path, w_l, w_r, lost) after the last one."""
+    Fills ``xs``, ``ys``, ``ths`` with the pose after each step (and ``pfs``, ``pls`` with
+    the position sensor's two body-frame axes, when it is on) and returns
+    (x, y, th, phl, phr, pf, pl, path, w_l, w_r, lost) after the last one."""
     # float exponents and np.hypot: numba's float ** int (repeated squaring) and
     # math.hypot (libm) differ from CPython's in the last bits; these two do not
     ak_l = a_l ** float(ja)
@@ -88,6 +92,13 @@ def steps(n: int, k0: int, ja: int, dt: float,
         else:
             s_l = sl0
             s_r = sr0
+        if k_acc > 0:  # slip grows with the wheel's acceleration (the motor lag's, exact)
+            s_l = s_l + k_acc * abs(d0_l * (ak_l - ak1_l) / dt)
+            s_r = s_r + k_acc * abs(d0_r * (ak_r - ak1_r) / dt)
+        if k_turn > 0:  # and with the turn rate the wheels ask for
+            turn = abs(w_r - w_l) / track
+            s_l = s_l + k_turn * turn
+            s_r = s_r + k_turn * turn
         # np.clip(s, 0, 1), inline
         g_l = tr_l * scale_l * (1.0 - (0.0 if s_l < 0.0 else 1.0 if s_l > 1.0 else s_l))
         g_r = tr_r * scale_r * (1.0 - (0.0 if s_r < 0.0 else 1.0 if s_r > 1.0 else s_r))
@@ -121,25 +132,28 @@ def steps(n: int, k0: int, ja: int, dt: float,
                     lost = True
                     break
         if pos_on and not lost:
-            gain = gain0 * (1 - pslip * nsl[i]) if pslip > 0 else gain0
-            mx = dx * gain
-            my = dy * gain
+            # the sensor's two axes, in the body frame: forward the chord, sideways the
+            # turn at the sensor's offset ahead of the axle
+            sat = v_track / (h / dt) if v_track > 0 and h > v_track * dt else 1.0
+            miss = (1 - pslip * nsl[i]) if pslip > 0 else 1.0
+            mf = chord * gain_f * sat * miss
+            ml = dth * offset * gain_l * sat * miss
             if nz > 0:
                 dist = math.sqrt(h)
-                mx = mx + nz * dist * nx[i]
-                my = my + nz * dist * ny[i]
-            pax += mx
-            pay += my
-        elif pos_on:
-            pax += 0.0
-            pay += 0.0
+                mf = mf + nz * dist * nx[i]
+                ml = ml + nz * dist * ny[i]
+            pf += mf
+            pl += ml
+        if pos_on:
+            pfs[i] = pf
+            pls[i] = pl
         x = x1
         y = y1
         th = th1
         xs[i] = x
         ys[i] = y
         ths[i] = th
-    return x, y, th, phl, phr, pax, pay, path, w_l, w_r, lost
+    return x, y, th, phl, phr, pf, pl, path, w_l, w_r, lost
 
 
 NO_NOISE = np.zeros(0)
@@ -218,9 +232,9 @@ def warm_up() -> None:
     a board's first reply waited for it (0.5 s) and the master's start-up probe failed."""
     z = np.zeros(0)
     steps(0, 0, 0, 0.001, 0.0, 0.0, 0.0, 0.0, 0.9, 0.9, 0.1, 0.1, False, False, 0.0,
-          0.0, 0.0, 0.0, z, z, 1.0, 1.0, 0.2, 0.0, 1.0, 0.0, True, 1.0, 0.0, z, 0.0, z, z,
-          0.0, 0.0, False, z, z, 0.0, 0.0, 0.0, 0.0, 0.0, np.empty(0), np.empty(0),
-          np.empty(0))
+          0.0, 0.0, 0.0, z, z, 0.0, 0.0, 1.0, 1.0, 0.2, 0.0, 1.0, 0.0, True, 1.0, 1.0, 0.0,
+          0.0, 0.0, z, 0.0, z, z, 0.0, 0.0, False, z, z, 0.0, 0.0, 0.0, 0.0, 0.0, np.empty(0),
+          np.empty(0), np.empty(0), np.empty(0), np.empty(0))
     no_circles, no_segments = np.zeros((0, 3)), np.zeros((0, 4))
     ray_hits(0.0, 0.0, z, z, no_circles, no_segments, 1.0, np.empty(0))
     stereo_points(0.0, 0.0, z, z, no_circles, no_segments, 1.0, z, 0.0, 0.5, 6.0, z, z)

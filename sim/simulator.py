@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from protocols import icd
-from protocols.numeric import wrap_mod
+from protocols.numeric import wrap_mod, wrap_pi
 
 from .geometry import World
 from .kinematics import StepNoise, arcs, lag, running
@@ -129,7 +129,15 @@ class Simulator:
         self.x, self.y, self.th = x0, y0, th0
         self.w = np.zeros(2)  # wheel surface speeds (left, right), m/s, + forward
         self.phi = np.zeros(2)  # nominal wheel rotation, metres of nominal surface
-        self.pos_acc = np.zeros(2)  # position sensor accumulated displacement (m)
+        self.pos_acc = np.zeros(2)  # the position sensor's two axes, body frame (m)
+        # board II's converter (``_convert``): world displacement so far, in counts, and
+        # the sensor's counts and the compass heading it last turned them with
+        self._conv_world = [0.0, 0.0]
+        self._conv_counts = (0, 0)
+        self._conv_heading: float | None = None
+        self._conv_started = False
+        self._pfs = np.empty(0)  # the scalar engine's per-step sensor axes (reused)
+        self._pls = np.empty(0)
         self._inputs = (WheelInput(), WheelInput())
         self._pending: list[tuple[int, WheelInput, WheelInput]] = []
         self._anchor_k = 0
@@ -267,6 +275,17 @@ class Simulator:
         if sig > 0:
             slip_l = slip_l + np.abs(self._slip_l.get(k0, end)) * sig
             slip_r = slip_r + np.abs(self._slip_r.get(k0, end)) * sig
+        k_acc, k_turn = self.err["slip_per_accel_s2_m"], self.err["slip_per_turn_s_rad"]
+        if k_acc > 0:  # the motor lag's acceleration, exact: d0 (a**j - a**(j-1)) / dt
+            a = np.exp(-dt / tau)[:, None]
+            d0 = (self._anchor_w - tgt)[:, None]
+            acc = np.abs(d0 * (a ** j - a ** (j - 1)) / dt)
+            slip_l = slip_l + k_acc * acc[0]
+            slip_r = slip_r + k_acc * acc[1]
+        if k_turn > 0:
+            turn = np.abs(w[1] - w[0]) / np.float64(self.track_true)
+            slip_l = slip_l + k_turn * turn
+            slip_r = slip_r + k_turn * turn
         g_l = travel[0] * self.scale_l * (1.0 - np.clip(slip_l, 0.0, 1.0))
         g_r = travel[1] * self.scale_r * (1.0 - np.clip(slip_r, 0.0, 1.0))
         dmax = self.err["delta_max_m_s"]
@@ -276,30 +295,41 @@ class Simulator:
             g_l = g_l + delta * dt
             g_r = g_r + delta * dt
         xs, ys, ths = arcs(self.x, self.y, self.th, g_l, g_r, np.float64(self.track_true))
+        dth = (g_r - g_l) / np.float64(self.track_true)
         # wheel rotation (encoders count rotation, not ground travel)
         phi_l = running(self.phi[0], travel[0])
         phi_r = running(self.phi[1], travel[1])
-        # position sensor under the wheel-axis centre, world aligned
         dx = np.diff(np.concatenate([[self.x], xs]))
         dy = np.diff(np.concatenate([[self.y], ys]))
-        seg_path = float(np.hypot(dx, dy).sum())
+        hs = np.hypot(dx, dy)
+        seg_path = float(hs.sum())
         self.path_length_m += seg_path
         ps = self.sens["position"]
         lost = self._window_mask("pos_lost", steps) | self._anchor_lost | self.forced["pos_lost"]
+        pfs = pls = None
         if ps["enabled"]:
-            gain = (1 + ps["scale_error"])
+            # the sensor's two axes in the body frame: forward the chord, sideways the turn
+            # at the sensor's offset; counts missed above its tracking speed
+            chord = 0.5 * (g_l + g_r) * np.sinc(dth / (2.0 * np.pi))
+            gf, gl, v_track, off, _ = self._pos_params()
+            sat = np.ones(len(j))
+            if v_track > 0:
+                fast = hs > v_track * dt
+                sat = np.where(fast, v_track / np.where(fast, hs, 1.0) * dt, 1.0)
+            miss = 1.0
             if ps["slip"] > 0:
-                gain = gain * (1 - ps["slip"] * self._pos_slip.get(k0, end))
-            mx, my = dx * gain, dy * gain
+                miss = 1 - ps["slip"] * self._pos_slip.get(k0, end)
+            mf = chord * gf * sat * miss
+            ml = dth * off * gl * sat * miss
             nz = ps["noise_m_per_sqrt_m"]
             if nz > 0:
-                dist = np.sqrt(np.hypot(dx, dy))
-                mx = mx + nz * dist * self._pos_nx.get(k0, end)
-                my = my + nz * dist * self._pos_ny.get(k0, end)
-            mx = np.where(lost, 0.0, mx)
-            my = np.where(lost, 0.0, my)
-            self.pos_acc = np.array([running(self.pos_acc[0], mx)[-1],
-                                     running(self.pos_acc[1], my)[-1]])
+                dist = np.sqrt(hs)
+                mf = mf + nz * dist * self._pos_nx.get(k0, end)
+                ml = ml + nz * dist * self._pos_ny.get(k0, end)
+            mf = np.where(lost, 0.0, mf)
+            ml = np.where(lost, 0.0, ml)
+            pfs, pls = running(self.pos_acc[0], mf), running(self.pos_acc[1], ml)
+            self.pos_acc = np.array([pfs[-1], pls[-1]])
         lost = np.asarray(lost)
         self._pos_lost_now = bool(lost[-1]) if lost.ndim else bool(lost)
         # collisions
@@ -314,8 +344,16 @@ class Simulator:
         self.w = w[:, -1].copy()
         self.phi = np.array([phi_l[-1], phi_r[-1]])
         # sensors sampled on their own grids, from the per-step arrays
-        self._sample_in(k0 + 1, end, xs, ys, ths)
+        self._sample_in(k0 + 1, end, xs, ys, ths, pfs, pls)
         self.k = end
+
+    def _pos_params(self) -> tuple[float, float, float, float, bool]:
+        """The position sensor's forward and sideways gains, tracking speed (0: none),
+        offset ahead of the axle, and whether it is on."""
+        ps = self.sens["position"]
+        return (1 + ps["scale_error"] + ps["scale_error_fwd"],
+                1 + ps["scale_error"] + ps["scale_error_lat"],
+                float(ps["max_speed_m_s"]), float(ps["offset_m"]), bool(ps["enabled"]))
 
     def _contacts(self, k0: int, seg_path_m: float, xs: np.ndarray, ys: np.ndarray) -> None:
         """Collision events for the steps k0+1.. at poses xs, ys (``seg_path_m``: the
@@ -362,10 +400,16 @@ class Simulator:
         pax, pay = self.pos_acc.tolist()
         phl, phr = self.phi.tolist()
         xs, ys, ths = np.empty((3, n))
+        if pos_on:
+            if len(self._pfs) < n:
+                self._pfs, self._pls = np.empty(max(n, 64)), np.empty(max(n, 64))
+            pfs, pls = self._pfs, self._pls
+        else:
+            pfs = pls = kernel.NO_NOISE
         (x, y, th, phl, phr, pax, pay, path, w_l, w_r, lost) = kernel.steps(
-            n, k0, k0 - self._anchor_k, dt, *anchor, ns_l, ns_r, *const[4:13], nsl, nz, nx, ny,
-            pax, pay, bool(self._anchor_lost or self.forced["pos_lost"]), *const[13:],
-            float(self.x), float(self.y), float(self.th), phl, phr, xs, ys, ths)
+            n, k0, k0 - self._anchor_k, dt, *anchor, ns_l, ns_r, *const[4:18], nsl, nz, nx, ny,
+            pax, pay, bool(self._anchor_lost or self.forced["pos_lost"]), *const[18:],
+            float(self.x), float(self.y), float(self.th), phl, phr, xs, ys, ths, pfs, pls)
         log_every = self.log_every
         for i in range((-(k0 + 1)) % log_every, n, log_every):
             self.truth.append(((k0 + 1 + i) * dt, float(xs[i]), float(ys[i]), float(ths[i])))
@@ -378,7 +422,8 @@ class Simulator:
         self.x, self.y, self.th = x, y, th
         self.w[0], self.w[1] = w_l, w_r
         self.phi[0], self.phi[1] = phl, phr
-        self._sample_in(k0 + 1, end, xs, ys, ths)
+        self._sample_in(k0 + 1, end, xs, ys, ths, pfs[:n] if pos_on else None,
+                        pls[:n] if pos_on else None)
         self.k = end
 
     def _kernel_constants(self) -> tuple:
@@ -390,10 +435,12 @@ class Simulator:
         pslip = float(ps["slip"]) if pos_on else 0.0
         nz = float(ps["noise_m_per_sqrt_m"]) if pos_on else 0.0
         dmax = float(err["delta_max_m_s"])
+        gf, gl, v_track, off, _ = self._pos_params()
         return (sig, pos_on, pslip, nz,
+                float(err["slip_per_accel_s2_m"]), float(err["slip_per_turn_s_rad"]),
                 float(self.scale_l), float(self.scale_r), float(self.track_true), dmax,
                 float(err["delta_period_s"]) if dmax > 0 else 1.0, float(self._delta_phase),
-                pos_on, 1 + float(ps["scale_error"]), pslip) + self._lost_windows
+                pos_on, float(gf), float(gl), v_track, off, pslip) + self._lost_windows
 
     def _kernel_anchor_params(self) -> tuple:
         """``kernel.steps``' arguments fixed from one anchor (new inputs) to the next."""
@@ -439,9 +486,20 @@ class Simulator:
 
     # -- sensors ---------------------------------------------------------------------
     def _sample_in(self, k0: int, k1: int, xs: np.ndarray, ys: np.ndarray,
-                   ths: np.ndarray) -> None:
+                   ths: np.ndarray, pfs: np.ndarray | None = None,
+                   pls: np.ndarray | None = None) -> None:
         """Each sensor's latest sample in steps k0..k1 (only the latest can be read; every
-        sample's noise is indexed by its sample number, so skipping is exact)."""
+        sample's noise is indexed by its sample number, so skipping is exact).  With the
+        position sensor on (``pfs``, ``pls``: its axes after each step), every compass
+        sample is taken, and board II's converter turns the counts with it."""
+        skip_compass = False
+        if pfs is not None and pls is not None and self.sens["compass"]["enabled"]:
+            n = self._periods["compass"]
+            for ks in range(-(-k0 // n) * n, k1 + 1, n):
+                i = ks - k0
+                self._sample("compass", ks, float(xs[i]), float(ys[i]), float(ths[i]))
+                self._convert(float(pfs[i]), float(pls[i]))
+            skip_compass = True
         if self._gyro_on:  # only the gyro looks back at the heading
             tail = ths[-self._hist_len:]
             self._th_hist = (self._th_hist + (tail.tolist() if isinstance(tail, np.ndarray)
@@ -449,10 +507,37 @@ class Simulator:
             self._th_hist_end = k1
         for name, n in self._sampled:
             ks = (k1 // n) * n
-            if ks < k0:
+            if ks < k0 or (skip_compass and name == "compass"):
                 continue
             i = ks - k0
             self._sample(name, ks, float(xs[i]), float(ys[i]), float(ths[i]))
+
+    def _convert(self, pf: float, pl: float) -> None:
+        """Board II's converter, at each compass sample: the position sensor's new counts
+        (body frame, whole counts) turned into world X and Y with the board's own compass
+        heading (the mean of the last two readings), as Choomuang's protocol converter
+        would; compass errors therefore enter the position.  Between two samples the board
+        turns the counts since the last one with the last heading (``position_world``)."""
+        cf, cl = math.floor(pf / icd.M_PER_COUNT + 1e-9), math.floor(pl / icd.M_PER_COUNT + 1e-9)
+        if self.read.compass_invalid:
+            # no heading to turn them with: the counts pass uncounted, X and Y stay frozen
+            # and the board reports POS_LOST with HDG_INVALID (docs/protocol.md, section 3)
+            self._conv_counts = (cf, cl)
+            self._conv_heading = None
+            return
+        psi = math.radians(90.0 - self.read.compass_deg)
+        prev = self._conv_heading
+        if prev is None:  # the first heading, or the first after HDG_INVALID
+            prev = psi
+        if self._conv_started:
+            mid = prev + 0.5 * wrap_pi(psi - prev)
+            df, dl = cf - self._conv_counts[0], cl - self._conv_counts[1]
+            c, s = math.cos(mid), math.sin(mid)
+            self._conv_world[0] += c * df - s * dl
+            self._conv_world[1] += s * df + c * dl
+        self._conv_counts = (cf, cl)
+        self._conv_heading = psi
+        self._conv_started = True
 
     def _theta_at(self, k: int) -> float:
         back = self._th_hist_end - k
@@ -464,6 +549,8 @@ class Simulator:
         for name in self._periods:
             if self.sens[name]["enabled"]:
                 self._sample(name, k, self.x, self.y, self.th)
+        if self.sens["position"]["enabled"] and self.sens["compass"]["enabled"]:
+            self._convert(*self.position_axes())
 
     def _sample(self, name: str, k: int, x: float, y: float, th: float) -> None:
         n = self._periods[name]
@@ -478,8 +565,11 @@ class Simulator:
             if invalid:
                 return  # HDG holds the last good value
             err = c["bias_deg"] + c["noise_deg"] * float(self._compass_n.get(idx, idx + 1)[0])
-            if c["hard_iron_deg"]:
+            if c["hard_iron_deg"]:  # the calibration's residual, once round
                 err += c["hard_iron_deg"] * math.sin(th + math.radians(c["hard_iron_phase_deg"]))
+            if c["soft_iron_deg"]:  # and twice round
+                err += c["soft_iron_deg"] * math.sin(2 * th
+                                                     + math.radians(c["soft_iron_phase_deg"]))
             hdg = (90.0 - math.degrees(th) + err) % 360.0
             res = c["resolution_deg"]
             self.read.compass_deg = (round(hdg / res) * res) % 360.0
@@ -552,14 +642,38 @@ class Simulator:
             return self.phi[0] / per, self.phi[1] / per  # type: ignore[return-value]
         return math.floor(self.phi[0] / per + 1e-9), math.floor(self.phi[1] / per + 1e-9)
 
+    def position_world(self) -> tuple[float, float]:
+        """What board II's converter holds now: world X and Y in counts since power-up
+        (fractional; the board reports their floor).  The sensor's counts since the last
+        compass sample are turned with the last heading; without a compass (switched off)
+        the start heading stands in."""
+        cf = math.floor(self.pos_acc[0] / icd.M_PER_COUNT + 1e-9)
+        cl = math.floor(self.pos_acc[1] / icd.M_PER_COUNT + 1e-9)
+        psi = self._conv_heading
+        if psi is None:
+            if self._conv_started:  # HDG_INVALID: frozen
+                return self._conv_world[0], self._conv_world[1]
+            psi = self.scenario.start[2]  # no compass at all: the start heading stands in
+        df, dl = cf - self._conv_counts[0], cl - self._conv_counts[1]
+        c, s = math.cos(psi), math.sin(psi)
+        return self._conv_world[0] + c * df - s * dl, self._conv_world[1] + s * df + c * dl
+
     def position_counts(self) -> tuple[float, float]:
-        """Position sensor displacement since power-up in metres (the board quantises)."""
+        """Board II's world displacement since power-up in metres (``position_world``)."""
+        x, y = self.position_world()
+        return x * icd.M_PER_COUNT, y * icd.M_PER_COUNT
+
+    def position_axes(self) -> tuple[float, float]:
+        """The position sensor's own two axes (forward, left) in metres since power-up."""
         return float(self.pos_acc[0]), float(self.pos_acc[1])
 
     @property
     def pos_lost(self) -> bool:
-        return getattr(self, "_pos_lost_now", False) or self.forced["pos_lost"] or self._fault_at(
-            "pos_lost", self.k)
+        """POS_LOST: the sensor lost the floor, or board II has no heading to turn its
+        counts with (the compass invalid)."""
+        return (getattr(self, "_pos_lost_now", False) or self.forced["pos_lost"]
+                or self._fault_at("pos_lost", self.k)
+                or (self._conv_started and self._conv_heading is None))
 
     def wheel_speeds(self) -> tuple[float, float]:
         return float(self.w[0]), float(self.w[1])

@@ -129,7 +129,9 @@ def test_sonar_ranges_match_the_world():
 
 def test_nav_pose_dead_reckons_with_the_gyro():
     # without the paper's unknown speed deviation delta, which the encoders cannot see
-    sc = load_scenario("adaptive-line").replace(**{"errors.delta_max_m_s": 0.0})
+    sc = load_scenario("adaptive-line").replace(**{"errors.delta_max_m_s": 0.0,
+                                                   "errors.wheel_diameter_left": 0.0,
+                                                   "errors.wheel_diameter_right": 0.0})
 
     async def main():
         rig = CanRig(CanRigConfig(sc))

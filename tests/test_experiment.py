@@ -87,19 +87,25 @@ def test_hil_experiment_writes_a_report_with_claim_verdict_and_plots(tmp_path):
                        cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert p.returncode == 0, p.stderr
     summary = json.loads(p.stdout)
-    assert summary["runs"] == 3 and summary["failed_runs"] == 0
-    assert summary["supported"] is True
+    # three cases and the control's one (ir-obstacles without the IR avoidance)
+    assert summary["runs"] == 4 and summary["failed_runs"] == 0
+    assert summary["supported"] is True and summary["outcome"] == "supported"
+    assert summary["controls"] == [{"name": "no-avoidance", "expected": ["not supported"],
+                                    "outcome": "not supported", "ok": True}]
     # progress on stderr: one line per finished run when not on a terminal
     assert p.stderr.count("ir-navigation: ") >= 3
     md = (out / "report.md").read_text()
     assert "## The paper's claim" in md and "Verdict" in md and "**supported**" in md
+    assert "## Controls" in md and "as expected" in md
     pngs = sorted(x.name for x in out.glob("*.png"))
     assert pngs == ["ir-free_paths.png", "ir-obstacles_paths.png"]
     for name in pngs:
         assert f"![{name}]({name})" in md
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     results = json.loads((out / "results.json").read_text())
-    assert len(results) == 3 and all(r["collisions"] == 0 for r in results)
+    assert len(results) == 4
+    assert all(r["collisions"] == 0 for r in results if not r["group"].startswith("control"))
+    assert [r["collisions"] > 0 for r in results if r["group"].startswith("control")] == [True]
 
 
 @pytest.mark.parametrize("name", ["choomuang-table5", "it2-vs-t1", "adaptive-line"])
@@ -110,8 +116,9 @@ def test_every_report_states_a_verdict_from_results(name, tmp_path):
     results = run_cases(exp.cases([1], False), workers=2)
     assert all(r["error"] == "" for r in results), [r["error"] for r in results]
     rep = exp.report(results, tmp_path)
-    assert rep.supported in (True, False)
-    assert "Verdict" in rep.markdown
+    # one seed: the claims about every run are judged, the paired ones are not checked
+    assert rep.outcome in ("supported", "direction only", "not supported", "not checked")
+    assert rep.verdicts and "Verdict" in rep.markdown
     assert rep.figures and all((tmp_path / f).exists() for f in rep.figures)
 
 

@@ -172,6 +172,19 @@ def test_default_scenario_closed_loop_virtual():
     assert r.result.missed_periods == 0
 
 
+def test_a_period_without_both_replies_is_a_missed_period():
+    """``missed_periods`` counts the control periods that ran without both good replies by
+    their deadline (what an adapter's latency costs), not only the periods skipped whole:
+    a board silent for 0.2 s (10 periods) misses 10 periods, and nothing is skipped."""
+    from tools.harness.schedule import fault
+
+    sc = load_scenario("default").replace(**{"scenario.duration_s": 3.0})
+    r = run_virtual(sc, plan=[fault("com2", at=1.0, duration=0.2, silent=True)]).result
+    assert r.skipped_periods == 0
+    assert r.com2["timeouts"] == 10, r.com2
+    assert r.missed_periods == r.com1["timeouts"] + 10, (r.missed_periods, r.com1)
+
+
 def test_ekf_beats_odometry_with_wheel_diameter_error_over_seeds():
     sc = load_scenario("default").replace(**{"errors.wheel_diameter_left": 0.01})
     ekf, odo = [], []

@@ -278,6 +278,85 @@ def test_position_sensor_world_aligned_and_lost_patch():
     assert not s.pos_lost
 
 
+def test_position_sensor_counts_body_axes_and_board_ii_turns_them_with_its_compass():
+    """Choomuang 3.2 as built: the sensor counts the body's forward and sideways motion;
+    board II turns the counts into world X and Y with its own compass heading, so a
+    compass bias of 2 degrees tilts the reported path by 2 degrees."""
+    raw = bare(sensors__compass__bias_deg=2.0)
+    s = sim_of(raw)
+    drive(s, 0.3, 0.3, 3.0)  # east, 0.9 m
+    f, lat = s.position_axes()
+    assert f == pytest.approx(s.x, abs=1e-9) and lat == 0.0
+    px, py = s.position_counts()
+    assert px == pytest.approx(s.x * math.cos(math.radians(2)), abs=0.0003)
+    # the compass reads 2 degrees clockwise (east of north): the board turns the path south
+    assert py == pytest.approx(-s.x * math.sin(math.radians(2)), abs=0.0003)
+
+
+def test_without_a_compass_heading_board_ii_freezes_x_and_y_and_reports_pos_lost():
+    """HDG_INVALID leaves the converter nothing to turn the counts with: X and Y freeze
+    (the ICD's POS_LOST meaning) until the compass is good again."""
+    raw = {**bare(), "faults": [{"sensor": "hdg_invalid", "start_s": 1.0, "duration_s": 1.0}]}
+    s = sim_of(raw)
+    drive(s, 0.2, 0.2, 1.2)
+    assert s.read.compass_invalid and s.pos_lost
+    frozen = s.position_counts()
+    drive(s, 0.2, 0.2, 0.5, t0=1.2)
+    assert s.position_counts() == frozen and s.pos_lost
+    drive(s, 0.2, 0.2, 0.5, t0=1.7)
+    assert not s.pos_lost
+    # the 1 s without a heading is missing from X; everything else counted
+    assert s.position_counts()[0] == pytest.approx(s.x - 0.2, abs=0.012)
+
+
+def test_position_sensor_scale_error_tracking_limit_and_offset():
+    s = sim_of(bare(sensors__position__scale_error_fwd=0.04))
+    drive(s, 0.2, 0.2, 2.0)
+    assert s.position_axes()[0] == pytest.approx(1.04 * s.x, rel=1e-9)
+    # above its tracking speed the sensor misses counts: it sees 0.356 of every 0.45 m/s
+    s = sim_of(bare(sensors__position__max_speed_m_s=0.356))
+    drive(s, 0.45, 0.45, 2.0)
+    moved = s.x
+    s.advance_to(2.0)
+    assert s.position_axes()[0] < 0.85 * moved
+    assert s.position_axes()[0] > 0.356 / 0.45 * moved * 0.98
+    # turning on the spot, a sensor 5 cm behind the axle is carried sideways
+    s = sim_of(bare(sensors__position__offset_m=-0.05))
+    drive(s, -0.1, 0.1, 1.0)
+    f, lat = s.position_axes()
+    assert abs(f) < 1e-9 and lat == pytest.approx(-0.05 * s.th, rel=1e-6)
+
+
+def test_slip_grows_with_acceleration_and_turn_rate():
+    """The encoders count the wheels' rotation; the ground sees less of it while the
+    wheels accelerate (from rest, with a 20 ms motor lag) and while they turn."""
+    still = sim_of(bare())
+    drive(still, 0.4, 0.4, 1.0)
+    acc = sim_of(bare(errors__slip_per_accel_s2_m=0.005))
+    drive(acc, 0.4, 0.4, 1.0)
+    assert acc.encoder_counts() == still.encoder_counts()
+    lost = still.x - acc.x
+    # slip k * a on the way up to v: the ground loses k * integral(a v dt) = k v**2 / 2
+    assert lost == pytest.approx(0.005 * 0.4 ** 2 / 2, rel=0.02)
+    turn = sim_of(bare(errors__slip_per_turn_s_rad=0.02))
+    drive(turn, 0.2, 0.3, 1.0)
+    ref = sim_of(bare())
+    drive(ref, 0.2, 0.3, 1.0)
+    assert turn.path_length_m < ref.path_length_m * (1 - 0.02 * 0.1 / ref.track_true * 0.9)
+
+
+def test_compass_residuals_once_and_twice_round():
+    for key, harmonic in (("hard_iron_deg", 1), ("soft_iron_deg", 2)):
+        errs = []
+        for th in (0.0, 45.0, 90.0, 135.0):
+            s = sim_of(bare(**{f"sensors__compass__{key}": 1.0,
+                               "sensors__compass__resolution_deg": 0.001},
+                            robot__start={"x_m": 0.0, "y_m": 0.0, "theta_deg": th}))
+            errs.append(((s.read.compass_deg - (90 - th)) + 180) % 360 - 180)
+        want = [math.sin(harmonic * math.radians(th)) for th in (0.0, 45.0, 90.0, 135.0)]
+        assert errs == pytest.approx(want, abs=2e-3), key
+
+
 def test_gyro_measures_yaw_rate():
     s = sim_of(bare())
     drive(s, -0.1, 0.1, 1.0)
@@ -344,7 +423,11 @@ def _everything(engine: str, chunk_s: float) -> Simulator:
     and drive, coast and brake (the stiction path) in turn."""
     sc = load_scenario("choomuang-map3").replace(**{
         "errors.delta_max_m_s": 0.01, "errors.slip_sigma": 0.02,
-        "sensors.position.slip": 0.05})
+        "errors.slip_per_accel_s2_m": 0.004, "errors.slip_per_turn_s_rad": 0.01,
+        "sensors.position.slip": 0.05, "sensors.position.scale_error_fwd": 0.03,
+        "sensors.position.scale_error_lat": -0.02, "sensors.position.max_speed_m_s": 0.1,
+        "sensors.position.offset_m": -0.05, "sensors.compass.hard_iron_deg": 1.0,
+        "sensors.compass.soft_iron_deg": 0.5, "sensors.compass.bias_deg": 0.3})
     wall = {"type": "wall", "name": "w", "from_m": [0.79, 1.7], "to_m": [0.79, 2.1]}
     raw = {**sc.data, "obstacles": [*sc.data["obstacles"], wall], "floor": [
         {"kind": "slip", "x_m": 0.42, "y_m": 1.998, "radius_m": 0.04, "slip": 0.4},

@@ -206,7 +206,7 @@ def run_main(args: argparse.Namespace) -> int:
         "final_error_odometry_m": round(math.hypot(nav[1] - tx, nav[2] - ty), 4),
         "final_error_ekf_m": None,  # the CAN master uses the navigation module's pose
         "exchange_ms_p50": None, "exchange_ms_p99": None,  # no serial exchanges on CAN
-        "missed_periods": 0,
+        "missed_periods": res.missed_periods,
         "checksum_errors": res.wrong_dlc + res.unknown_id, "timeouts": len(res.lost_nodes),
         "reaction_ms_p50": round(quantile(res.reaction_ms, 0.5), 3) if res.reaction_ms
         else None,

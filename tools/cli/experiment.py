@@ -3,7 +3,13 @@
 Runs the experiment's cases for N seeds (in virtual time by default, over ptys with
 ``--real-time``), spread over local worker processes or a Dask cluster, with a
 progress bar, and writes a report folder: report.md, the PNG plots and
-results.json (every run's metrics).
+results.json (every run's metrics).  Each experiment's controls run too (unless
+``--no-controls``): the same cases changed so that the verdict must come out a given
+way; one that does not is a broken measurement, and the command exits 1.
+
+Exit status: 0 when the report is written and every control came out as expected
+(whatever the verdict: "not supported" is a result), 1 when a run failed or a control
+did not flip, 2 on a usage error.
 """
 
 from __future__ import annotations
@@ -25,7 +31,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Known experiments: " + ", ".join(EXPERIMENTS))
     p.add_argument("name", nargs="?", help="experiment name (--list shows them)")
     p.add_argument("--list", action="store_true", help="list the experiments and exit")
-    p.add_argument("--seeds", type=positive_int, default=5, help="seeds per case (default 5)")
+    p.add_argument("--seeds", type=positive_int, default=5,
+                   help="seeds per case (default 5; the direction's test needs at least 5)")
+    p.add_argument("--no-controls", action="store_true",
+                   help="skip the controls (the runs that prove the verdict can flip)")
     p.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
     p.add_argument("--workers", type=positive_int, default=1,
                    help="local worker processes (default 1)")
@@ -47,11 +56,18 @@ def _known() -> str:
 
 def write_report(exp, results: list[dict[str, Any]], out: Path, args_text: str,  # noqa: ANN001
                  wall_s: float) -> dict[str, Any]:
+    from tools.experiments.papers import judge_controls
     rep = exp.report(results, out)
+    ctl = judge_controls(exp, results)
     sim_s = sum(r.get("sim_s", 0.0) for r in results)
     md = [f"# {exp.title}", "", f"Experiment `{exp.name}`, run as `hil experiment {args_text}`.",
           "", "## The paper's claim", "", exp.claim, "", "## What we measured", "",
-          rep.markdown, "", "## Figures", ""]
+          rep.markdown, ""]
+    if ctl:
+        md += ["## Controls", "", "The same cases, changed so that the verdict must come out "
+               "a given way: proof that it is a measurement that can flip.", "",
+               *[c.line() for c in ctl], ""]
+    md += ["## Figures", ""]
     md += [f"![{f}]({f})" for f in rep.figures]
     md += ["", f"{len(results)} runs, {sim_s:.0f} s of robot time in {wall_s:.0f} s of wall "
            "time. Every run's metrics: results.json."]
@@ -59,7 +75,11 @@ def write_report(exp, results: list[dict[str, Any]], out: Path, args_text: str, 
     (out / "results.json").write_text(json.dumps(
         [{k: v for k, v in r.items() if k not in ("trace", "truth")} for r in results],
         indent=1) + "\n")
-    return {"experiment": exp.name, "supported": rep.supported, "runs": len(results),
+    return {"experiment": exp.name, "outcome": rep.outcome, "supported": rep.supported,
+            "verdicts": [v.as_dict() for v in rep.verdicts],
+            "controls": [{"name": c.control.name, "expected": list(c.control.expect),
+                          "outcome": c.outcome, "ok": c.ok} for c in ctl],
+            "runs": len(results),
             "failed_runs": sum(bool(r.get("error")) for r in results), "report_dir": str(out),
             "wall_s": round(wall_s, 2), "numbers": rep.numbers}
 
@@ -77,7 +97,7 @@ def main(args: argparse.Namespace) -> int:
     if exp is None:
         raise ConfigError(f"unknown experiment {args.name!r}; known: {_known()}")
     seeds = list(range(args.seed, args.seed + args.seeds))
-    cases = exp.cases(seeds, args.real_time)
+    cases = exp.all_cases(seeds, args.real_time, controls=not args.no_controls)
     from tools.cli.run import run_folder
     out = run_folder(args.out, f"experiment-{exp.name}")
     where = f"Dask at {args.dask}" if args.dask else f"{args.workers} worker(s)"
@@ -100,8 +120,14 @@ def main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
-        verdict = {True: "supported", False: "NOT supported", None: "not checked"}
-        print(f"{exp.title}: the paper's claim is {verdict[summary['supported']]} by our "
+        print(f"{exp.title}: the paper's claim is {summary['outcome'].upper()} by our "
               f"measurements ({summary['runs']} runs, {summary['failed_runs']} failed)")
+        for c in summary["controls"]:
+            how = "as expected" if c["ok"] else "NOT as expected: " + " or ".join(c["expected"])
+            print(f"  control {c['name']}: {c['outcome']} ({how})")
         print(f"report: {out / 'report.md'}")
-    return 1 if summary["failed_runs"] else 0
+    bad = [c["name"] for c in summary["controls"] if not c["ok"]]
+    if bad:
+        print(f"hil experiment: control(s) {', '.join(bad)} did not come out as expected: "
+              "the verdict cannot be trusted (report.md, 'Controls')", file=sys.stderr)
+    return 1 if summary["failed_runs"] or bad else 0

@@ -144,6 +144,7 @@ def result_json(res: MasterResult | None, failure: str | None = None) -> dict[st
     return {"goal_reached": res.goal_reached,
             "reason": f"error: {failure}" if failure else res.reason, "cycles": res.cycles,
             "time_s": round(res.time_s, 3), "missed_periods": res.missed_periods,
+            "skipped_periods": res.skipped_periods,
             "ekf": [round(v, 4) for v in res.ekf],
             "odometry": [round(float(v), 4) for v in res.odometry],
             "stale": {"com1": res.com1["stale"], "com2": res.com2["stale"]},

@@ -15,6 +15,7 @@ from typing import Any
 
 from master.program import MasterError
 from protocols.errors import ConfigError
+from protocols.icd import PERIOD_S
 from protocols.link import run as run_loop
 from protocols.link.clock import try_realtime_priority
 from sim import Scenario
@@ -152,6 +153,9 @@ def _truth_at(truth: list[tuple[float, float, float, float]], t: float) -> tuple
     return best[1], best[2]
 
 
+DEADLINE_MS = PERIOD_S * 1000
+
+
 def summarise(out: Path, scenario: Scenario, res: Any) -> dict[str, Any]:
     tel = _read_csv(out / "telemetry.csv")
     rows = _read_csv(out / "truth.csv")
@@ -164,8 +168,11 @@ def summarise(out: Path, scenario: Scenario, res: Any) -> dict[str, Any]:
     path = sum(math.hypot(b[1] - a[1], b[2] - a[2]) for a, b in zip(truth_run, truth_run[1:],
                                                                      strict=False))
     gx, gy = scenario.goal  # type: ignore[misc]
-    exch = [float(r["com1_ms"]) for r in tel if r["com1_ms"]]
-    exch2 = [float(r["com2_ms"]) for r in tel if r["com2_ms"]]
+    # every request counts: one with no good reply by the deadline counts as the deadline, so
+    # the quantiles are of what the control loop saw (with many timeouts, a lower bound), not
+    # of the replies that survived (``com1``/``com2`` keep those: answered exchanges only)
+    exch = [float(r["com1_ms"]) if r["com1_ms"] else DEADLINE_MS for r in tel]
+    exch2 = [float(r["com2_ms"]) if r["com2_ms"] else DEADLINE_MS for r in tel]
     odo = [(float(r["odo_x_m"]), float(r["odo_y_m"])) for r in tel]
     ekf = [(float(r["ekf_x_m"]), float(r["ekf_y_m"])) for r in tel]
     from tools.experiments.plot import (
@@ -192,6 +199,7 @@ def summarise(out: Path, scenario: Scenario, res: Any) -> dict[str, Any]:
         "com2_exchange_ms_p50": round(quantile(exch2, 0.5), 3),
         "com2_exchange_ms_p99": round(quantile(exch2, 0.99), 3),
         "missed_periods": res.missed_periods,
+        "skipped_periods": res.skipped_periods,
         "cycles": res.cycles,
         "frames": res.com1["frames"] + res.com2["frames"],
         "checksum_errors": res.com1["checksum_errors"] + res.com2["checksum_errors"],

@@ -9,13 +9,24 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tools.experiments.runner import Case, fmt, stats
+from tools.experiments.verdict import (
+    DIRECTION_ONLY,
+    NOT_CHECKED,
+    NOT_SUPPORTED,
+    SUPPORTED,
+    Verdict,
+    combined,
+    every_run,
+    exceeds,
+    paired,
+)
 
 #: Choomuang Table 5: map -> [(t, action, true X, true Y, FLC X, FLC Y, EKF X, EKF Y)],
 #: positions in the paper's map units (our reading: cm)
@@ -45,9 +56,29 @@ def pct(est: float, true: float) -> float:
 @dataclass
 class Report:
     markdown: str
-    supported: bool | None  # None: the claim could not be checked
+    outcome: str  # verdict.SUPPORTED, DIRECTION_ONLY, NOT_SUPPORTED or NOT_CHECKED
     figures: list[str]
     numbers: dict[str, Any]
+    verdicts: list[Verdict] = field(default_factory=list)
+
+    @property
+    def supported(self) -> bool | None:
+        return None if self.outcome == NOT_CHECKED else self.outcome == SUPPORTED
+
+
+@dataclass(frozen=True)
+class Control:
+    """A run of the experiment changed so that its verdict must come out ``expect``
+    (one of those outcomes): proof that the verdict is a measurement that can flip."""
+
+    name: str
+    what: str
+    expect: tuple[str, ...]
+    scenario_set: tuple[tuple[str, Any], ...] = ()
+    options: tuple[tuple[str, Any], ...] = ()
+    only: str = ""  # only the cases whose group starts with this
+    #: (old, new): the cases run by controller ``old`` run ``new`` instead (serial)
+    swap: tuple[str, str] | None = None
 
 
 @dataclass
@@ -57,6 +88,65 @@ class Experiment:
     claim: str
     cases: Callable[[Sequence[int], bool], list[Case]]
     report: Callable[[list[dict[str, Any]], Path], Report]
+    #: the verdicts from results alone (the report's, and each control's)
+    judge: Callable[[list[dict[str, Any]]], list[Verdict]]
+    controls: tuple[Control, ...] = ()
+
+    def all_cases(self, seeds: Sequence[int], real_time: bool,
+                  controls: bool = True) -> list[Case]:
+        """The experiment's cases, then each control's (group ``control:NAME:GROUP``)."""
+        main = self.cases(seeds, real_time)
+        out = list(main)
+        for c in self.controls if controls else ():
+            out += [replace(k, label=f"{c.name}: {k.label}", group=f"control:{c.name}:{k.group}",
+                            scenario_set=k.scenario_set + c.scenario_set,
+                            options=k.options + c.options,
+                            controller=c.swap[1] if c.swap and k.controller == c.swap[0]
+                            else k.controller)
+                    for k in main if k.group.startswith(c.only)]
+        return out
+
+
+CONTROL = "control:"
+
+
+def main_results(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [r for r in results if not r.get("group", "").startswith(CONTROL)]
+
+
+def control_results(results: list[dict[str, Any]], name: str) -> list[dict[str, Any]]:
+    """A control's results, with their groups as the experiment's own."""
+    pre = f"{CONTROL}{name}:"
+    return [{**r, "group": r["group"][len(pre):]} for r in results
+            if r.get("group", "").startswith(pre)]
+
+
+@dataclass(frozen=True)
+class ControlResult:
+    control: Control
+    outcome: str
+    verdicts: tuple[Verdict, ...]
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome in self.control.expect
+
+    def line(self) -> str:
+        want = " or ".join(self.control.expect)
+        return (f"- **{self.control.name}** ({self.control.what}): {self.outcome}; expected "
+                f"{want}: {'as expected' if self.ok else '**NOT as expected**'}. "
+                + " ".join(v.line() for v in self.verdicts))
+
+
+def judge_controls(exp: Experiment, results: list[dict[str, Any]]) -> list[ControlResult]:
+    out = []
+    for c in exp.controls:
+        rs = control_results(results, c.name)
+        if not rs:
+            continue
+        vs = exp.judge(rs)
+        out.append(ControlResult(c, combined(vs), tuple(vs)))
+    return out
 
 
 def _ok(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -100,26 +190,66 @@ def _verdict(ok: bool | None) -> str:
             None: "**not checked** (no successful runs)"}[ok]
 
 
+def _verdict_lines(verdicts: list[Verdict]) -> list[str]:
+    return [f"- {v.line()}" for v in verdicts] + [
+        "", f"Verdict: **{combined(verdicts)}** (supported: the direction holds and the "
+        "paper's figure lies in the band of our per-seed figures; direction only: the "
+        "direction holds, the magnitude differs; tools/experiments/verdict.py)."]
+
+
 # -- Choomuang Table 5 ---------------------------------------------------------------
+#: the paper's EKF/FLC ratio of the mean X errors over Table 5's fifteen rows
+TABLE5_PAPER_RATIO = float(np.mean([pct(r[6], r[2]) for m in TABLE5 for r in TABLE5[m]])
+                           / np.mean([pct(r[4], r[2]) for m in TABLE5 for r in TABLE5[m]]))
+#: |turn rate| below this (rad/s, the truth's) reads as "straight"
+STRAIGHT_RAD_S = 0.1
+
+
 def table5_cases(seeds: Sequence[int], real_time: bool) -> list[Case]:
     return [Case(f"map{m}", f"choomuang-map{m}", s, sample_times=tuple(r[0] for r in TABLE5[m]),
                  real_time=real_time, group=f"map{m}") for m in (1, 2, 3) for s in seeds]
 
 
-def table5_report(results: list[dict[str, Any]], out: Path) -> Report:
+def _map_of(r: dict[str, Any]) -> int:
+    return int(r["group"].rsplit("map", 1)[1])
+
+
+def _x_errors(r: dict[str, Any], key: str) -> list[float]:
+    return [pct(s[f"{key}_x"], s["true_x"]) for s in r["samples"]]
+
+
+def table5_judge(results: list[dict[str, Any]]) -> list[Verdict]:
+    """One pair per map and seed: the mean X error % over that map's sampled times, for
+    odometry (the paper's FLC) and the EKF."""
     ok = _ok(results)
-    lines = ["| map | t (s) | action | paper FLC X% | paper EKF X% | paper FLC Y% | "
-             "paper EKF Y% | ours odometry X% | ours EKF X% | ours odometry Y% | ours EKF Y% | "
-             "ours odometry mm | ours EKF mm |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    odo = [float(np.mean(_x_errors(r, "odo"))) for r in ok]
+    ekf = [float(np.mean(_x_errors(r, "ekf"))) for r in ok]
+    return [paired("the EKF's X error against odometry's (ratio of the means)", odo, ekf,
+                   paper=TABLE5_PAPER_RATIO)]
+
+
+def _action(omega: float) -> str:
+    if not math.isfinite(omega) or abs(omega) < STRAIGHT_RAD_S:
+        return "straight"
+    return "ccw" if omega > 0 else "cw"
+
+
+def table5_report(results: list[dict[str, Any]], out: Path) -> Report:
+    ok = _ok(main_results(results))
+    lines = ["| map | t (s) | action (paper) | ours straight/ccw/cw | paper FLC X% | "
+             "paper EKF X% | paper FLC Y% | paper EKF Y% | ours odometry X% | ours EKF X% | "
+             "ours odometry Y% | ours EKF Y% | ours odometry mm | ours EKF mm |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     agg: dict[str, list[float]] = {k: [] for k in ("ox", "ex", "oy", "ey", "om", "em")}
     paper: dict[str, list[float]] = {"fx": [], "ex": []}
+    matched = total = 0
     for m in (1, 2, 3):
-        runs = [r for r in ok if r["group"] == f"map{m}"]
+        runs = [r for r in ok if _map_of(r) == m]
         for j, (t, act, tx, ty, fx, fy, ex, ey) in enumerate(TABLE5[m]):
             paper["fx"].append(pct(fx, tx))
             paper["ex"].append(pct(ex, tx))
             vals: dict[str, list[float]] = {k: [] for k in agg}
+            acts = {"straight": 0, "ccw": 0, "cw": 0}
             for r in runs:
                 s = r["samples"][j]
                 vals["ox"].append(pct(s["odo_x"], s["true_x"]))
@@ -130,29 +260,34 @@ def table5_report(results: list[dict[str, Any]], out: Path) -> Report:
                                                     s["odo_y"] - s["true_y"]))
                 vals["em"].append(1000 * math.hypot(s["ekf_x"] - s["true_x"],
                                                     s["ekf_y"] - s["true_y"]))
+                a = _action(s.get("true_omega", math.nan))
+                acts[a] += 1
+                matched += a == act
+                total += 1
             for k in agg:
                 agg[k].extend(vals[k])
-            lines.append(f"| {m} | {t} | {act} | {pct(fx, tx):.2f} | {pct(ex, tx):.2f} | "
+            lines.append(f"| {m} | {t} | {act} | {acts['straight']}/{acts['ccw']}/{acts['cw']} "
+                         f"| {pct(fx, tx):.2f} | {pct(ex, tx):.2f} | "
                          f"{pct(fy, ty):.2f} | {pct(ey, ty):.2f} | "
                          + " | ".join(fmt(stats(vals[k]), 2 if k[1] != "m" else 1)
                                       for k in ("ox", "ex", "oy", "ey", "om", "em")) + " |")
     mo, me = stats(agg["ox"])[0], stats(agg["ex"])[0]
-    supported = None if not ok else bool(me < mo)
+    verdicts = table5_judge(ok)
     ratio = me / mo if mo else float("nan")
-    # the error over the whole run, not only at the paper's first 2 s
     final = [(r["final_error_odometry_m"], r["final_error_ekf_m"]) for r in ok]
     fig = out / "table5_errors.png"
     P = _plot()
     f, axes = P.plt.subplots(1, 3, figsize=(12, 3.8), dpi=110, sharey=True)
     for m, ax in zip((1, 2, 3), axes, strict=True):
-        runs = [r for r in ok if r["group"] == f"map{m}"]
+        runs = [r for r in ok if _map_of(r) == m]
         ts = [row[0] for row in TABLE5[m]]
         for key, lab, c in (("odo", "odometry (FLC alone)", "C3"), ("ekf", "FLC with EKF", "C0")):
             e = [[1000 * math.hypot(r["samples"][j][f"{key}_x"] - r["samples"][j]["true_x"],
                                     r["samples"][j][f"{key}_y"] - r["samples"][j]["true_y"])
                   for r in runs] for j in range(len(ts))]
-            ax.errorbar(ts, [np.mean(v) for v in e], yerr=[np.std(v) for v in e], fmt="o-",
-                        color=c, label=lab, capsize=3)
+            ax.errorbar(ts, [np.mean(v) if v else np.nan for v in e],
+                        yerr=[np.std(v) if v else 0 for v in e], fmt="o-", color=c, label=lab,
+                        capsize=3)
         ax.set_title(f"map {m}")
         ax.set_xlabel("t (s)")
         ax.grid(True, alpha=0.3)
@@ -161,7 +296,7 @@ def table5_report(results: list[dict[str, Any]], out: Path) -> Report:
     P.save(f, fig)
     figs = [fig.name]
     for m in (1, 2, 3):
-        runs = [r for r in ok if r["group"] == f"map{m}"]
+        runs = [r for r in ok if _map_of(r) == m]
         if runs:
             p = out / f"map{m}_paths.png"
             _paths_png(p, f"choomuang-map{m}", runs, f"Choomuang map {m}: truth, every seed",
@@ -170,24 +305,26 @@ def table5_report(results: list[dict[str, Any]], out: Path) -> Report:
     n_seeds = len({r["seed"] for r in ok})
     md = [f"Measured over {n_seeds} seeds per map (mean ± standard deviation). Percent errors "
           "are the paper's: |estimate - true| / true x 100, per axis, in our map coordinates "
-          "(the maps read in cm, so metres here). 'Odometry' is the estimate without the EKF, "
-          "the paper's 'FLC'.", "", *lines, "",
+          "(the maps read in cm, so metres here; docs/controllers.md, 'Map units'). "
+          "'Odometry' is the estimate without the EKF, the paper's 'FLC'. The robot is the "
+          "one the paper built: a body-frame position sensor turned into X and Y by board "
+          "II's own compass, odometry errors calibrated to the paper's scale "
+          "(docs/controllers.md, 'The Table 5 robot').", "", *lines, "",
           f"Mean X error: odometry {mo:.3f} %, EKF {me:.3f} % (ratio {ratio:.2f}; the paper's "
           f"rows: {np.mean(paper['fx']):.2f} % and {np.mean(paper['ex']):.2f} %, ratio "
-          f"{np.mean(paper['ex']) / np.mean(paper['fx']):.2f}).",
+          f"{TABLE5_PAPER_RATIO:.2f}).",
           f"Mean Y error: odometry {stats(agg['oy'])[0]:.3f} %, EKF {stats(agg['ey'])[0]:.3f} %.",
           "",
+          f"The paper's action (straight, ccw, cw; ours from the true turn rate, straight "
+          f"below {STRAIGHT_RAD_S} rad/s) matches ours at {matched} of {total} sampled "
+          "times.", "",
           "At the end of the runs (the goal or the time limit) the position error is "
           f"{fmt(stats([a for a, _ in final]), 3)} m for odometry and "
           f"{fmt(stats([b for _, b in final]), 3)} m for the EKF.", "",
-          f"Verdict: the claim that the EKF lowers the error is {_verdict(supported)}"
-          + ("" if supported is None else
-             f"; 'X at least roughly halved' is {'met' if ratio <= 0.6 else 'not met'} "
-             f"(ratio {ratio:.2f})") + ".", "",
-          "Caveat: at the paper's sampling times (the first 2 s) odometry has had little time "
-          "to drift; the end-of-run errors show the difference the EKF makes over a run."]
-    return Report("\n".join(md) + _failures(results), supported, figs,
-                  {"odometry_x_pct": mo, "ekf_x_pct": me, "ratio": ratio})
+          *_verdict_lines(verdicts)]
+    return Report("\n".join(md) + _failures(results), combined(verdicts), figs,
+                  {"odometry_x_pct": mo, "ekf_x_pct": me, "ratio": ratio,
+                   "actions_matched": matched, "actions_sampled": total}, verdicts)
 
 
 # -- IT2 against type-1 --------------------------------------------------------------
@@ -200,14 +337,38 @@ def it2_cases(seeds: Sequence[int], real_time: bool) -> list[Case]:
             for sc in IT2_RUNS for c in IT2_CONTROLLERS for s in seeds]
 
 
-def it2_report(results: list[dict[str, Any]], out: Path) -> Report:
+IT2_METRICS = (("time_s", "time to target"), ("path_length_m", "path length"),
+               ("smoothness_rad_s", "sum of abs(delta omega)"))
+
+
+def _by_seed(runs: list[dict[str, Any]], key: str) -> dict[int, float]:
+    return {r["seed"]: float(r[key]) for r in runs}
+
+
+def it2_judge(results: list[dict[str, Any]]) -> list[Verdict]:
+    """Per run and metric, type-1 against IT2 paired by seed (lower is better; the
+    paper gives no figures, only the direction)."""
     ok = _ok(results)
+    out = []
+    for sc in IT2_RUNS:
+        # the side each run stands for is its case's (a control may run another controller)
+        t1 = [r for r in ok if r["group"] == sc and r["label"].endswith("/ it2-t1")]
+        t2 = [r for r in ok if r["group"] == sc and r["label"].endswith("/ it2-it2")]
+        for key, what in IT2_METRICS:
+            a, b = _by_seed(t1, key), _by_seed(t2, key)
+            seeds = sorted(set(a) & set(b))
+            out.append(paired(f"{sc}: IT2's {what} below type-1's (ratio)",
+                              [a[k] for k in seeds], [b[k] for k in seeds]))
+    return out
+
+
+def it2_report(results: list[dict[str, Any]], out: Path) -> Report:
+    ok = _ok(main_results(results))
     metrics = (("time_s", "time to target (s)", 2), ("path_length_m", "path length (m)", 3),
                ("smoothness_rad_s", "smoothness, sum of abs(delta omega) (rad/s)", 3),
                ("collisions", "collisions", 1))
     lines = ["| run | controller | reached | " + " | ".join(m[1] for m in metrics) + " |",
              "|---|---|---|" + "---|" * len(metrics)]
-    better: dict[str, list[bool]] = {"time_s": [], "path_length_m": [], "smoothness_rad_s": []}
     numbers: dict[str, Any] = {}
     figs = []
     for sc in IT2_RUNS:
@@ -218,10 +379,6 @@ def it2_report(results: list[dict[str, Any]], out: Path) -> Report:
                 fmt(stats([r[k] for r in runs]), d) for k, _, d in metrics) + " |")
             for k, _, _ in metrics:
                 numbers[f"{sc}.{c}.{k}"] = stats([r[k] for r in runs])[0]
-        for k in better:
-            a, b = numbers[f"{sc}.it2-it2.{k}"], numbers[f"{sc}.it2-t1.{k}"]
-            if math.isfinite(a) and math.isfinite(b):
-                better[k].append(a < b)
         runs = [r for r in ok if r["group"] == sc]
         if runs:
             p = out / f"{sc}_paths.png"
@@ -241,19 +398,15 @@ def it2_report(results: list[dict[str, Any]], out: Path) -> Report:
         p = out / "omega.png"
         P.save(f, p)
         figs.append(p.name)
-    verdicts = {k: (all(v) if v else None) for k, v in better.items()}
-    supported = None if not ok else all(v for v in verdicts.values() if v is not None)
+    verdicts = it2_judge(ok)
     md = [f"Measured over {len({r['seed'] for r in ok})} seeds (mean ± standard deviation). "
           "Both controllers use the same tables I and II, the same switch (the avoidance "
           "table while a camera obstacle is within 1 m and 70 degrees of the heading, held "
           "1 s) and the same consequent centres; type-1 defuzzifies by the weighted average "
           "of the centres, IT2 by Karnik-Mendel over the same centres with a footprint of "
-          "0.2 (docs/controllers.md).", "", *lines, "",
-          "IT2 better than type-1 on every run: "
-          + ", ".join(f"{k}: {'yes' if v else ('no' if v is not None else '-')}"
-                      for k, v in verdicts.items()) + ".", "",
-          f"Verdict: the claim is {_verdict(supported)}."]
-    return Report("\n".join(md) + _failures(results), supported, figs, numbers)
+          "0.2 (docs/controllers.md).", "", *lines, "", *_verdict_lines(verdicts)]
+    return Report("\n".join(md) + _failures(results), combined(verdicts), figs, numbers,
+                  verdicts)
 
 
 # -- adaptive line tracking ----------------------------------------------------------
@@ -270,26 +423,54 @@ def adaptive_cases(seeds: Sequence[int], real_time: bool) -> list[Case]:
     return out
 
 
-def adaptive_report(results: list[dict[str, Any]], out: Path) -> Report:
+#: "departs from the line by more than 5 cm": the paper's plot is in z, its own unit
+PAPER_Z_LIMIT = 0.05
+
+
+def adaptive_judge(results: list[dict[str, Any]]) -> list[Verdict]:
     ok = _ok(results)
-    lines = ["| run | law | reached | max deviation (cm) | max after 10 s (cm) | "
-             "mean over the last 5 s (cm) | collisions |", "|---|---|---|---|---|---|---|"]
+    na = {r["seed"]: r for r in ok if r["group"] == "line" and r["controller"] == "non-adaptive"}
+    ad = {r["seed"]: r for r in ok if r["group"] == "line" and r["controller"] == "adaptive"}
+    seeds = sorted(set(na) & set(ad))
+    out = []
+    if na:
+        out.append(exceeds("the non-adaptive law departs by more than 5 cm in z after "
+                           "10 s (max |z|)", [r["max_z_after_10s"] for r in na.values()],
+                           PAPER_Z_LIMIT))
+        out.append(exceeds("read in metres: the non-adaptive law departs by more than 5 cm "
+                           "of distance after 10 s", [r["max_deviation_after_10s_m"]
+                                                      for r in na.values()], 0.05))
+    if seeds:
+        out.append(paired("the adaptive law's |z| over the last 5 s below the non-adaptive's "
+                          "(ratio)", [na[k]["late_mean_z"] for k in seeds],
+                          [ad[k]["late_mean_z"] for k in seeds]))
+    ob = [r for r in ok if r["group"] == "obstacles"]
+    if ob:
+        out.append(every_run("the obstacle run reaches the target without a collision",
+                             [r["goal_reached"] and not r["collisions"] for r in ob]))
+    return out
+
+
+def adaptive_report(results: list[dict[str, Any]], out: Path) -> Report:
+    ok = _ok(main_results(results))
+    lines = ["| run | law | reached | max after 10 s: z (paper's unit) | cm | "
+             "mean over the last 5 s: z | cm | collisions |",
+             "|---|---|---|---|---|---|---|---|"]
     numbers: dict[str, Any] = {}
     for grp in ("line", "obstacles"):
         for law in ("non-adaptive", "adaptive"):
             runs = [r for r in ok if r["group"] == grp and r["controller"] == law]
             if not runs:
                 continue
-            vals = {k: stats([100 * r[k] for r in runs]) for k in
-                    ("max_deviation_m", "max_deviation_after_10s_m", "late_mean_deviation_m")}
+            keys = ("max_z_after_10s", "max_deviation_after_10s_m", "late_mean_z",
+                    "late_mean_deviation_m")
+            vals = {k: stats([(1 if "_z" in k else 100) * r[k] for r in runs]) for k in keys}
             for k, v in vals.items():
                 numbers[f"{grp}.{law}.{k}"] = v[0]
             numbers[f"{grp}.{law}.collisions"] = sum(r["collisions"] for r in runs)
             numbers[f"{grp}.{law}.reached"] = sum(r["goal_reached"] for r in runs)
-            dev = (" | ".join(fmt(vals[k], 2) for k in ("max_deviation_m",
-                                                         "max_deviation_after_10s_m",
-                                                         "late_mean_deviation_m"))
-                   if grp == "line" else "- | - | -")  # avoiding moves the line: no meaning
+            dev = (" | ".join(fmt(vals[k], 4 if "_z" in k else 2) for k in keys)
+                   if grp == "line" else "- | - | - | -")  # avoiding moves the line
             lines.append(f"| {grp} | {law} | {sum(r['goal_reached'] for r in runs)}/{len(runs)}"
                          f" | {dev} | {sum(r['collisions'] for r in runs)} |")
     figs = []
@@ -302,9 +483,10 @@ def adaptive_report(results: list[dict[str, Any]], out: Path) -> Report:
             ax.plot(r["truth"]["t"], 100 * np.asarray(r["truth"]["deviation"]), color=c,
                     lw=0.9, alpha=0.7, label=r["controller"] if r["seed"] == line_runs[0]["seed"]
                     else None)
-        ax.axhline(5.0, color="0.4", ls=":", label="5 cm")
-        P.style(ax, "Tracking y = 100 x from (0, 0) at pi/3, delta_max 0.01 m/s", "t (s)",
-              "distance of C from the line (cm)")
+        ax.axhline(PAPER_Z_LIMIT, color="0.4", ls=":",
+                   label="the paper's 5 cm, read in z (0.05 cm of distance)")
+        P.style(ax, "Tracking y = 100 x from (0, 0) at pi/3", "t (s)",
+                "distance of C from the line (cm)")
         p = out / "line_deviation.png"
         P.save(f, p)
         figs.append(p.name)
@@ -314,28 +496,25 @@ def adaptive_report(results: list[dict[str, Any]], out: Path) -> Report:
         _paths_png(p, "adaptive-obstacles", ob_runs, "Impedance avoidance, (0, 0) to (0.5, 9) m",
                    lambda r: r["controller"])
         figs.append(p.name)
-    na = numbers.get("line.non-adaptive.max_deviation_after_10s_m", float("nan"))
-    ad_late = numbers.get("line.adaptive.late_mean_deviation_m", float("nan"))
-    na_late = numbers.get("line.non-adaptive.late_mean_deviation_m", float("nan"))
-    claim_line = None if not line_runs else bool(na > 5.0 and ad_late < 1.0 and ad_late < na_late)
-    claim_ob = None if not ob_runs else bool(
-        numbers.get("obstacles.adaptive.collisions", 1) == 0
-        and numbers.get("obstacles.adaptive.reached", 0) == len(ob_runs))
-    supported = None if claim_line is None and claim_ob is None else bool(claim_line and claim_ob)
-    md = [f"Measured over {len({r['seed'] for r in ok})} seeds: the distance of the mass centre "
-          "C from the virtual line, from the simulator's truth. The linear-speed deviation "
-          "delta (|delta| <= 0.01 m/s) is a slow sine in the wheel speeds (the scenario's "
-          "errors.delta_*).", "", *lines, "",
-          f"Line tracking: the non-adaptive law departs by more than 5 cm after the approach "
-          f"and stays away: {_verdict(claim_line)} (measured: at most {na:.2f} cm after 10 s, "
-          f"{na_late:.2f} cm over the last 5 s; adaptive {ad_late:.2f} cm).",
-          f"Obstacle run reaches the target without a collision: {_verdict(claim_ob)}.", "",
-          f"Verdict: the claims are {_verdict(supported)} together.", "",
-          "Why the line claim does not reproduce here: with delta in the linear speed only "
-          "(the paper's own model), delta enters z' through f = (sin a - a_l cos a) v, which is "
-          "zero when the robot heads along the line, so the nominal law converges as well. "
-          "The paper's plot is in z = y - 100 x, which is about 100 times the distance."]
-    return Report("\n".join(md) + _failures(results), supported, figs, numbers)
+    verdicts = adaptive_judge(ok)
+    md = [f"Measured over {len({r['seed'] for r in ok})} seeds, from the simulator's truth: "
+          "the tracking error z = y - 100 x of the mass centre C (the paper's unit: on this "
+          "line about 100 times the distance) and its distance from the line. delta, the "
+          "unknown deviation of the linear speed, comes from wheels alike in both drive units "
+          "(6 % large) plus a slow gearing part, |delta| <= 0.01 m/s "
+          "(sim/scenarios/adaptive-line.toml).", "", *lines, "",
+          "Why a departure that is large in z is small in metres: z = y - 100 x grows by 100 "
+          "for every metre across the line, so the paper's '5 cm' on a plot of z is half a "
+          "millimetre of distance. Why the adaptive law has little to do here: the "
+          "navigation module's pose comes from the encoders and the gyro, and the encoders "
+          "count rotation, so delta never reaches the master's own z; what the truth shows "
+          "is the estimate's drift, not a tracking error the law could see. No control "
+          "flips this experiment's verdicts (see 'Controls'): even a perfect robot (no delta, "
+          "no gyro noise, unquantised encoders) stays more than 0.05 in z off the line after "
+          "10 s, by its discrete-time tracking alone (about a millimetre).", "",
+          *_verdict_lines(verdicts)]
+    return Report("\n".join(md) + _failures(results), combined(verdicts), figs, numbers,
+                  verdicts)
 
 
 # -- IR navigation -------------------------------------------------------------------
@@ -347,8 +526,19 @@ def ir_cases(seeds: Sequence[int], real_time: bool) -> list[Case]:
             for sc, c in IR_RUNS for s in seeds]
 
 
-def ir_report(results: list[dict[str, Any]], out: Path) -> Report:
+def ir_judge(results: list[dict[str, Any]]) -> list[Verdict]:
     ok = _ok(results)
+    out = []
+    for sc, what in (("ir-free", "without obstacles"), ("ir-obstacles", "past obstacles")):
+        runs = [r for r in ok if r["group"] == sc]
+        if runs:
+            out.append(every_run(f"{what}: the robot reaches the target without a collision",
+                                 [r["goal_reached"] and not r["collisions"] for r in runs]))
+    return out
+
+
+def ir_report(results: list[dict[str, Any]], out: Path) -> Report:
+    ok = _ok(main_results(results))
     lines = ["| run | controller | reached | time (s) | path length (m) | collisions |",
              "|---|---|---|---|---|---|"]
     numbers: dict[str, Any] = {}
@@ -369,29 +559,54 @@ def ir_report(results: list[dict[str, Any]], out: Path) -> Report:
             p = out / f"{sc}_paths.png"
             _paths_png(p, sc, runs, f"{sc}: IR-ranger robot", lambda r: r["controller"])
             figs.append(p.name)
-    supported = None if not ok else all(
-        numbers[f"{sc}.{c}.reached"] == numbers[f"{sc}.{c}.runs"] > 0
-        and numbers[f"{sc}.{c}.collisions"] == 0 for sc, c in IR_RUNS)
+    verdicts = ir_judge(ok)
     md = [f"Measured over {len({r['seed'] for r in ok})} seeds. The navigation FLC and the "
           "FLCAO rule bases are ours (the paper's are not readable or not published; "
           "docs/controllers.md). The IR rangers are read in process from the simulator.", "",
-          *lines, "", f"Verdict: 'reaches the target, and with obstacles without a collision' "
-          f"is {_verdict(supported)}."]
-    return Report("\n".join(md) + _failures(results), supported, figs, numbers)
+          *lines, "", *_verdict_lines(verdicts)]
+    return Report("\n".join(md) + _failures(results), combined(verdicts), figs, numbers,
+                  verdicts)
 
+
+IDEAL_SENSORS = (("sensors.position.scale_error_fwd", 0.0),
+                 ("sensors.position.scale_error_lat", 0.0),
+                 ("sensors.position.max_speed_m_s", 0.0), ("sensors.compass.bias_deg", 0.0),
+                 ("sensors.compass.hard_iron_deg", 0.0), ("sensors.compass.soft_iron_deg", 0.0))
 
 EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     Experiment("choomuang-table5", "Choomuang Table 5: FLC alone against FLC with EKF",
                "With the EKF the position error is lower; in X roughly halved.",
-               table5_cases, table5_report),
+               table5_cases, table5_report, table5_judge, (
+                   Control("no-position", "the EKF never given the position sensor: the "
+                           "compass alone corrects odometry", (NOT_SUPPORTED,),
+                           options=(("ekf_uses_position", False),)),
+                   Control("ideal-sensors", "a position sensor without scale error or "
+                           "tracking limit, a compass without bias or residual",
+                           (SUPPORTED, DIRECTION_ONLY), scenario_set=IDEAL_SENSORS))),
     Experiment("it2-vs-t1", "IT2 against type-1 fuzzy navigation",
                "IT2 reaches the target faster, more smoothly and by a shorter path.",
-               it2_cases, it2_report),
+               it2_cases, it2_report, it2_judge, (
+                   Control("same-controller", "type-1 on both sides: nothing to find",
+                           (NOT_SUPPORTED,), swap=("it2-it2", "it2-t1")),)),
     Experiment("adaptive-line", "Adaptive against non-adaptive virtual line tracking (CAN)",
                "The non-adaptive law departs from the line by more than 5 cm and does not "
                "converge; the adaptive one brings the error close to zero. The obstacle run "
-               "reaches the target without a collision.", adaptive_cases, adaptive_report),
+               "reaches the target without a collision.", adaptive_cases, adaptive_report,
+               adaptive_judge, (
+                   Control("perfect-robot", "delta = 0 (true wheels, no gearing error), "
+                           "a noiseless gyro and unquantised encoders: nothing for the "
+                           "non-adaptive law to depart by", (NOT_SUPPORTED,), only="line",
+                           scenario_set=(("errors.wheel_diameter_left", 0.0),
+                                         ("errors.wheel_diameter_right", 0.0),
+                                         ("errors.delta_max_m_s", 0.0),
+                                         ("errors.encoder_quantisation", False),
+                                         ("sensors.gyro.noise_deg_s", 0.0))),
+                   Control("no-adaptation", "gamma = 0: the adaptive law never adapts",
+                           (NOT_SUPPORTED,), options=(("gamma", 0.0),), only="line"))),
     Experiment("ir-navigation", "IR paper: navigation with and without obstacles",
                "The robot reaches the target, and with obstacles in the way without a "
-               "collision.", ir_cases, ir_report),
+               "collision.", ir_cases, ir_report, ir_judge, (
+                   Control("no-avoidance", "past the obstacles with the navigation FLC alone "
+                           "(no IR avoidance)", (NOT_SUPPORTED,), only="ir-obstacles",
+                           swap=("ir-flcao", "ir-nav")),)),
 )}

@@ -31,7 +31,10 @@ class Case:
     seed: int
     platform: str = "serial"  # serial | can
     controller: str = "choomuang"  # serial: master.controllers name
-    options: tuple[tuple[str, Any], ...] = ()  # can: CanMasterConfig fields
+    #: the master's configuration fields (serial: MasterConfig, can: CanMasterConfig)
+    options: tuple[tuple[str, Any], ...] = ()
+    #: the scenario's keys changed for this case, dotted (``errors.slip_sigma``)
+    scenario_set: tuple[tuple[str, Any], ...] = ()
     sample_times: tuple[float, ...] = ()  # s after the control loop starts
     real_time: bool = False
     decimate: int = 5  # keep every n-th trace sample (every 100 ms at 50 Hz)
@@ -64,15 +67,22 @@ def _path_length(xy: np.ndarray) -> float:
     return float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
 
 
-def run_serial(case: Case) -> dict[str, Any]:
+def _scenario(case: Case) -> Any:
     from sim import load_scenario
-    from tools.harness.closedloop import run_realtime, run_virtual
 
     sc = load_scenario(case.scenario)
+    return sc.replace(**dict(case.scenario_set)) if case.scenario_set else sc
+
+
+def run_serial(case: Case) -> dict[str, Any]:
+    from tools.harness.closedloop import run_realtime, run_virtual
+
+    sc = _scenario(case)
     rows: list[list] = []  # the telemetry as values: no CSV text to write and parse back
     w0 = time.perf_counter()
     fn = run_realtime if case.real_time else run_virtual
-    lr = fn(sc, seed=case.seed, controller=case.controller, telemetry=rows)
+    lr = fn(sc, seed=case.seed, controller=case.controller, telemetry=rows,
+            **dict(case.options))
     wall = time.perf_counter() - w0
     tel = _telemetry(rows)
     t = tel["t_monotonic"]
@@ -84,12 +94,18 @@ def run_serial(case: Case) -> dict[str, Any]:
     omega = ((tel["v_right_pct"] - tel["v_left_pct"]) / 100 * MasterConfig.top_speed_m_s
              / MasterConfig.track_m)
     samples = []
+    # the robot's own turn rate (truth), for the paper's straight/ccw/cw at each time
+    turn = np.gradient(np.unwrap(truth[:, 3]), truth_t) if len(truth) > 2 else np.zeros(
+        len(truth))
     for ts in case.sample_times:
         row = {"t": ts}
         for axis, i in (("x", 1), ("y", 2)):
             row[f"true_{axis}"] = float(np.interp(ts, truth_t, truth[:, i]))
             row[f"odo_{axis}"] = _interp(t - t_start, tel[f"odo_{axis}_m"], ts)
             row[f"ekf_{axis}"] = _interp(t - t_start, tel[f"ekf_{axis}_m"], ts)
+        # over +/- 50 ms: the truth's 10 ms grid differentiates its own rounding
+        near = np.abs(truth_t - ts) <= 0.05
+        row["true_omega"] = float(turn[near].mean()) if near.any() else float("nan")
         samples.append(row)
     res = lr.result
     moving = truth_t >= 0
@@ -118,10 +134,9 @@ def run_serial(case: Case) -> dict[str, Any]:
 
 def run_can(case: Case) -> dict[str, Any]:
     from master.adaptive import Line
-    from sim import load_scenario
     from tools.harness.can_loop import run_can_virtual
 
-    sc = load_scenario(case.scenario)
+    sc = _scenario(case)
     opts = dict(case.options)
     w0 = time.perf_counter()
     res, rig = run_can_virtual(sc, seed=case.seed, virtual=not case.real_time, **opts)
@@ -136,6 +151,9 @@ def run_can(case: Case) -> dict[str, Any]:
     cx = truth[:, 1] + L * np.cos(truth[:, 3])
     cy = truth[:, 2] + L * np.sin(truth[:, 3])
     dev = np.array([line.distance(a, b) for a, b in zip(cx, cy, strict=True)])
+    # the paper's own unit: the tracking error z (y - a_l x - b_l), about 100 times the
+    # distance on y = 100 x
+    zs = np.abs(np.array([line.z(a, b) for a, b in zip(cx, cy, strict=True)]))
     t = truth[:, 0]
     late = t > t[-1] - 5.0
     d = case.decimate * 20
@@ -149,6 +167,8 @@ def run_can(case: Case) -> dict[str, Any]:
         "max_deviation_m": float(dev.max()),
         "max_deviation_after_10s_m": float(dev[t > 10.0].max()) if (t > 10.0).any() else 0.0,
         "late_mean_deviation_m": float(dev[late].mean()),
+        "max_z_after_10s": float(zs[t > 10.0].max()) if (t > 10.0).any() else 0.0,
+        "late_mean_z": float(zs[late].mean()),
         "truth": {"t": t[::d].tolist(), "x": truth[::d, 1].tolist(), "y": truth[::d, 2].tolist(),
                   "deviation": dev[::d].tolist()},
     }

@@ -1,0 +1,146 @@
+"""Verdicts with three outcomes, each one a measurement that could come out the other way.
+
+A paper's claim compares two things (odometry and the EKF, type-1 and type-2, ...) in a
+direction ("lower", "shorter") and often a magnitude (Table 5: the EKF's X error is 0.54
+of odometry's).  Our runs give one figure per seed for each side, paired by seed.
+
+- **The direction** holds when a one-sided paired Wilcoxon signed-rank test over the
+  seeds gives p < ``ALPHA``: one lucky mean is not enough.  It needs at least 5 seeds
+  (with 4 the smallest possible p is 1/16).
+- **The magnitude**: the figure per seed (a ratio, or a difference), and the band of its
+  central 95 % over the seeds (their whole range below 10 seeds).  The paper ran each
+  case once, so its figure is one draw: it is "within" when it lies in that band.
+
+Outcomes: **supported** (direction and magnitude), **direction only** (the direction
+holds, the magnitude is outside the band; both figures given), **not supported** (the
+direction does not hold).  Where the paper gives no figure, a holding direction is
+"supported" with the note that there was no magnitude to compare.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+ALPHA = 0.05
+SUPPORTED, DIRECTION_ONLY, NOT_SUPPORTED, NOT_CHECKED = (
+    "supported", "direction only", "not supported", "not checked")
+
+
+@dataclass(frozen=True)
+class Verdict:
+    claim: str  # what is compared, in words
+    outcome: str
+    figure: float  # ours, pooled: ratio of the means, or mean difference
+    band: tuple[float, float]  # the per-seed figures' central 95 % (or range)
+    paper: float | None  # the paper's figure, if it gives one
+    p_value: float  # one-sided paired Wilcoxon signed-rank, for the direction
+    n: int  # seeds
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome == SUPPORTED
+
+    def line(self) -> str:
+        if self.outcome == NOT_CHECKED:
+            return f"{self.claim}: **not checked** (fewer than 2 paired runs)"
+        if math.isnan(self.p_value):  # a claim about every run
+            return (f"{self.claim}: **{self.outcome}** ({self.figure:.0%} of {self.n} runs)")
+        lo, hi = self.band
+        if self.paper is None:
+            paper = "the paper gives no figure"
+        else:
+            where = "inside" if lo <= self.paper <= hi else "outside"
+            paper = f"the paper's {self.paper:.3g} is {where}"
+        return (f"{self.claim}: **{self.outcome}** (ours {self.figure:.3g}, per-seed band "
+                f"{lo:.3g} to {hi:.3g}, {paper}; direction p = {self.p_value:.3g} over "
+                f"{self.n} paired runs, needs p < {ALPHA})")
+
+    def as_dict(self) -> dict:
+        return {"claim": self.claim, "outcome": self.outcome, "figure": self.figure,
+                "band": list(self.band), "paper": self.paper, "p_value": self.p_value,
+                "n": self.n}
+
+
+def band(values: Sequence[float]) -> tuple[float, float]:
+    v = np.asarray(values, dtype=float)
+    if len(v) >= 10:
+        return float(np.percentile(v, 2.5)), float(np.percentile(v, 97.5))
+    return float(v.min()), float(v.max())
+
+
+def wilcoxon_less(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> float:
+    """One-sided p that b is below a, paired (scipy's signed-rank test; filterpy brings
+    scipy).  All pairs equal: p = 1."""
+    from scipy.stats import wilcoxon
+
+    d = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
+    if not np.any(d):
+        return 1.0
+    return float(wilcoxon(d, alternative="less").pvalue)
+
+
+def paired(claim: str, a: Sequence[float], b: Sequence[float], paper: float | None = None,
+           lower_is_better: bool = True, as_ratio: bool = True) -> Verdict:
+    """The claim that ``b`` is better than ``a`` (lower, or higher), paired by seed: ``a[i]``
+    and ``b[i]`` from the same seed.  The figure is b/a (``as_ratio``) or b - a."""
+    pairs = [(x, y) for x, y in zip(a, b, strict=True)
+             if x is not None and y is not None and math.isfinite(x) and math.isfinite(y)]
+    if len(pairs) < 2:
+        return Verdict(claim, NOT_CHECKED, math.nan, (math.nan, math.nan), paper, math.nan,
+                       len(pairs))
+    xa = np.array([p[0] for p in pairs])
+    xb = np.array([p[1] for p in pairs])
+    sign = 1.0 if lower_is_better else -1.0
+    p = wilcoxon_less(sign * xa, sign * xb)
+    if as_ratio:
+        figure = float(xb.mean() / xa.mean()) if xa.mean() else math.nan
+        per_seed = [y / x for x, y in pairs if x]
+    else:
+        figure = float((xb - xa).mean())
+        per_seed = list(xb - xa)
+    lo, hi = band(per_seed) if per_seed else (math.nan, math.nan)
+    return Verdict(claim, _outcome(p, paper, lo, hi), figure, (lo, hi), paper, p, len(pairs))
+
+
+def _outcome(p: float, paper: float | None, lo: float, hi: float) -> str:
+    if p >= ALPHA:
+        return NOT_SUPPORTED
+    return SUPPORTED if paper is None or lo <= paper <= hi else DIRECTION_ONLY
+
+
+def combined(verdicts: Sequence[Verdict]) -> str:
+    """Several claims of one experiment together: the weakest outcome."""
+    order = [NOT_SUPPORTED, DIRECTION_ONLY, SUPPORTED]
+    seen = [v.outcome for v in verdicts if v.outcome != NOT_CHECKED]
+    if not seen:
+        return NOT_CHECKED
+    return min(seen, key=order.index)
+
+
+def exceeds(claim: str, values: Sequence[float], limit: float, paper: float | None = None
+            ) -> Verdict:
+    """The claim that the values are above ``limit`` (one-sided one-sample signed-rank
+    test of value - limit); the figure is the mean, the band the values' spread."""
+    v = [x for x in values if x is not None and math.isfinite(x)]
+    if len(v) < 2:
+        return Verdict(claim, NOT_CHECKED, math.nan, (math.nan, math.nan), paper, math.nan,
+                       len(v))
+    p = wilcoxon_less([x - limit for x in v], [0.0] * len(v))
+    lo, hi = band(v)
+    return Verdict(claim, _outcome(p, paper, lo, hi), float(np.mean(v)), (lo, hi), paper, p,
+                   len(v))
+
+
+def every_run(claim: str, flags: Sequence[bool]) -> Verdict:
+    """A claim about every run (reached, no collision): supported when all of at least
+    one run hold; the figure is the fraction that held."""
+    n = len(flags)
+    if not n:
+        return Verdict(claim, NOT_CHECKED, math.nan, (math.nan, math.nan), None, math.nan, 0)
+    frac = sum(map(bool, flags)) / n
+    return Verdict(claim, SUPPORTED if frac == 1.0 else NOT_SUPPORTED, frac, (frac, frac),
+                   None, math.nan, n)
