@@ -23,6 +23,7 @@ Known names (``CONTROLLERS``):
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -33,7 +34,17 @@ from protocols.errors import ConfigError
 from protocols.numeric import wrap_pi
 
 from .avoidance import Obstacle
-from .fuzzy import MF, ChoomuangFLC, IntervalType2, Rule, Sugeno, left, right, tri
+from .fuzzy import (
+    MF,
+    ChoomuangFLC,
+    IntervalType2,
+    Rule,
+    Sugeno,
+    it2_centroid,
+    left,
+    right,
+    tri,
+)
 
 
 @dataclass
@@ -159,6 +170,17 @@ def table_rules(table: dict[str, list[str]], cols: list[str], which: int) -> lis
             for c, cell in zip(cols, cells, strict=True)]
 
 
+def it2_outputs(names: list[str], lo: float, hi: float, fou: float
+                ) -> dict[str, float | tuple[float, float]]:
+    """The output sets of the IT2 paper: type-1 centroids (``centroids``) without a
+    footprint; with one, every set is an interval set (the same ``blur`` as the inputs')
+    and enters by its centroid interval [c_l, c_r] (``fuzzy.it2_centroid``)."""
+    if fou <= 0:
+        return dict(centroids(names, lo, hi))
+    sets = evenly(names, lo, hi)
+    return {n: it2_centroid(sets[n], fou, lo, hi) for n in names}
+
+
 class IT2PaperController(Controller):
     """Free navigation (table I) and obstacle avoidance (table II), switched.
 
@@ -173,7 +195,7 @@ class IT2PaperController(Controller):
         self.name = "it2-it2" if fou > 0 else "it2-t1"
         dist = evenly(IT2_DIST, 0.0, 30.0)
         ang = evenly(IT2_ANGLE, -3.0, 3.0)
-        vc, wc = centroids(IT2_V, 0.0, 0.2), centroids(IT2_OMEGA, -0.8, 0.8)
+        vc, wc = it2_outputs(IT2_V, 0.0, 0.2, fou), it2_outputs(IT2_OMEGA, -0.8, 0.8, fou)
         self.nav = [IntervalType2(f"table I {o}", [dist, ang], c, table_rules(TABLE_I, IT2_DIST, i),
                                   fou=fou) for i, (o, c) in enumerate((("v", vc), ("omega", wc)))]
         self.avo = [IntervalType2(f"table II {o}", [dist, ang], c,
@@ -253,7 +275,12 @@ class IRNavController(Controller):
 #: are not in the rule base (the robot never drives backward)
 IR_GROUPS = ((0,), (1, 2), (3, 4), (5,))
 IR_LEVEL = {"N": left(0.15, 0.30), "M": tri(0.15, 0.30, 0.50), "F": right(0.30, 0.50)}
-FLCAO_PATH = {"VS": left(0.0, 0.3), "S": tri(0.0, 0.3, 0.8), "B": right(0.3, 0.8)}
+#: the distance from the desired path: Fig. 8's five sets VS, S, M, B, VB, evenly on the
+#: universe the paper writes "0 to 2mm", read as 0 to 2 m (docs/controllers.md, FLCAO)
+FLCAO_PATH = evenly(IR_DIST, 0.0, 2.0)
+#: the cruising level of the goal-seeking rules per path-distance set: on the path at
+#: speed, slower the farther off it (the paper's rule 1, VS gives V_R B, fixes VS: B)
+FLCAO_LEVEL = {"VS": "B", "S": "B", "M": "M", "B": "S", "VB": "S"}
 FLCAO_ANGLE = evenly(IR_ANGLE, -4.0, 4.0) | {
     "NEG": left(-1.0, 0.0), "ZE": tri(-1.0, 0.0, 1.0), "POS": right(0.0, 1.0)}
 
@@ -261,8 +288,8 @@ FLCAO_ANGLE = evenly(IR_ANGLE, -4.0, 4.0) | {
 def flcao_rules() -> list[tuple[tuple[str, ...], tuple[float, float]]]:
     """Our FLCAO rule base: (path distance, angle, S1, S2, S3, S4) -> (V_L %, V_R %).
 
-    1. Goal seeking, every group F (21 rules): the navigation table's angle row at a
-       cruising level set by the distance from the path (VS: B, S: M, B: S), no wheel
+    1. Goal seeking, every group F (35 rules): the navigation table's angle row at a
+       cruising level set by the distance from the path (``FLCAO_LEVEL``), no wheel
        above B.  The paper's
        example, distance VS, angle NB, S1-S4 F give V_R B and V_L 0, is rule 1.
     2. One group near or medium, by the coarse angle NEG / ZE / POS (24 rules): turn
@@ -270,15 +297,14 @@ def flcao_rules() -> list[tuple[tuple[str, ...], tuple[float, float]]]:
        lies on the side the robot turns to.
     3. Both centre groups (S2, S3) near or medium (6 rules): the way is blocked; turn
        on the spot toward the goal's side (ZE: to the left).
-    55 rules in all (the paper's has 62; it is not published).
     4. A side blocked, S1 and S2 or S3 and S4 both near (2 rules): turn hard away.
     5. Both outer groups near (S1 and S4: a gap, 2 rules): creep straight through.
+    69 rules in all (the paper's has 62; it is not published).
     """
     L, R = 0, 1
     rules: list[tuple[tuple[str, ...], tuple[float, float]]] = []
     nav = ir_nav_table()
-    level = {"VS": "B", "S": "M", "B": "S"}
-    for p, lv in level.items():
+    for p, lv in FLCAO_LEVEL.items():
         for a in IR_ANGLE:
             sl, sr = (IR_SPEED[min(IR_SPEED.index(s), 4)] for s in nav[(lv, a)])  # at most B
             rules.append(((p, a, "F", "F", "F", "F"), (IR_SPEED_PCT[sl], IR_SPEED_PCT[sr])))
@@ -302,7 +328,7 @@ def flcao_rules() -> list[tuple[tuple[str, ...], tuple[float, float]]]:
     rules.append((("*", "*", "*", "*", "N", "N"), (-10.0, 25.0)))
     rules.append((("*", "*", "N", "F", "F", "N"), (10.0, 10.0)))
     rules.append((("*", "*", "M", "F", "F", "M"), (15.0, 15.0)))
-    assert len(rules) == 55
+    assert len(rules) == 69
     return rules
 
 
@@ -345,6 +371,9 @@ CONTROLLERS: dict[str, Callable[[RobotParams], Controller]] = {
     "choomuang": ChoomuangController,
     "it2-t1": lambda r: IT2PaperController(r, fou=0.0),
     "it2-it2": lambda r: IT2PaperController(r, fou=0.2),
+    # the footprint swept (hil experiment it2-vs-t1): it2-it2 is fou 0.2
+    **{f"it2-it2-fou{f}": functools.partial(IT2PaperController, fou=f)
+       for f in (0.1, 0.3, 0.4)},
     "ir-nav": IRNavController,
     "ir-flcao": IRFlcaoController,
 }

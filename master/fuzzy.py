@@ -16,8 +16,9 @@ inputs is one call.
 * ``IntervalType2``: every set has an upper and a lower membership function
   (the footprint of uncertainty: the type-1 set's breakpoints widened and
   narrowed by ``fou`` times its width); a rule fires in [lower, upper]; the
-  type reduction is Karnik-Mendel over the rule consequent centres, the
-  output the centre of [y_l, y_r].
+  consequents are interval sets too, each with its centroid interval [c_l, c_r]
+  (``it2_centroid``); the type reduction is Karnik-Mendel, y_l over the c_l and y_r
+  over the c_r, the output the centre of [y_l, y_r].
 
 A rule naming an undefined input or set is refused at load, the rule named.
 """
@@ -376,10 +377,35 @@ def km(c: np.ndarray, w_lo: np.ndarray, w_up: np.ndarray, max_iter: int = 50
     return out[0], out[1]
 
 
+def it2_centroid(mf: MF, fou: float, lo: float, hi: float, n: int = 2001
+                 ) -> tuple[float, float]:
+    """The centroid interval [c_l, c_r] of the interval set ``blur(mf, fou)`` cut to the
+    universe [lo, hi]: Karnik-Mendel over a grid of the universe (the centroid of an
+    interval type-2 set is itself an interval; for fou = 0 both ends are the type-1
+    centroid)."""
+    x = np.linspace(lo, hi, n)
+    up, low = blur(mf, fou)
+    w_up = up(x)[:, None]
+    w_lo = np.minimum(low(x), up(x))[:, None]
+    c_l, c_r = km(x, w_lo, w_up)
+    return float(c_l[0]), float(c_r[0])
+
+
+def km_interval(c_l: np.ndarray, c_r: np.ndarray, w_lo: np.ndarray, w_up: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Karnik-Mendel with interval consequents: y_l from the left ends, y_r from the
+    right ends (Mendel's centre-of-sets type reduction)."""
+    if np.array_equal(c_l, c_r):
+        return km(c_l, w_lo, w_up)
+    return km(c_l, w_lo, w_up)[0], km(c_r, w_lo, w_up)[1]
+
+
 class IntervalType2:
     def __init__(self, name: str, inputs: Sequence[Mapping[str, MF]],
-                 output_centres: Mapping[str, float], rules: Sequence[Rule],
-                 fou: float = 0.2) -> None:
+                 output_centres: Mapping[str, float | tuple[float, float]],
+                 rules: Sequence[Rule], fou: float = 0.2) -> None:
+        """``output_centres``: per output set its centre (a type-1 consequent) or its
+        centroid interval (c_l, c_r) (an interval type-2 one)."""
         self.name = name
         self.fou = fou
         ups, los = [], []
@@ -390,7 +416,13 @@ class IntervalType2:
         self.up_banks, self.lo_banks = ups, los
         self.out_names = list(output_centres)
         self.idx, self.out = _validate(rules, ups, self.out_names, name)
-        self.centres = np.array([output_centres[n] for n in self.out_names])[self.out]
+        ends: list[tuple[float, float]] = []
+        for n in self.out_names:
+            e = output_centres[n]
+            ends.append(e if isinstance(e, tuple) else (float(e), float(e)))
+        self.c_l = np.array([lo for lo, _ in ends], dtype=float)[self.out]
+        self.c_r = np.array([hi for _, hi in ends], dtype=float)[self.out]
+        self.centres = (self.c_l + self.c_r) / 2
 
     def __call__(self, *xs: np.ndarray) -> np.ndarray:
         shape = np.broadcast(*xs).shape
@@ -398,7 +430,7 @@ class IntervalType2:
         w_up = _strengths([b(x) for b, x in zip(self.up_banks, xs, strict=True)], self.idx)
         w_lo = _strengths([b(x) for b, x in zip(self.lo_banks, xs, strict=True)], self.idx)
         w_lo = np.minimum(w_lo, w_up)
-        yl, yr = km(self.centres, w_lo, w_up)
+        yl, yr = km_interval(self.c_l, self.c_r, w_lo, w_up)
         return ((yl + yr) / 2).reshape(shape)
 
 
@@ -413,13 +445,14 @@ THETA_MF = {
 # Fig. 11 ticks 0..5 m: Z, N, M triangles peaking at 0, 1, 2 m; F a shoulder from 3 m.
 DIST_MF = {"Z": left(0.0, 1.0), "N": tri(0.0, 1.0, 2.0), "M": tri(1.0, 2.0, 3.0),
            "F": right(2.0, 3.0)}
-# Fig. 10 ticks -100..100 %: output set centres (only centres matter to eq. 23).
-SPEED_CENTRES = {"FSBW": -100.0, "BW": -60.0, "SLBW": -30.0, "S": 0.0, "SLFW": 30.0,
+# Fig. 10 ticks -100..100 % in steps of 20: seven evenly spaced centres (0, +-33.3,
+# +-66.7, +-100) rounded to the nearest tick (only the centres matter to eq. 23).
+SPEED_CENTRES = {"FSBW": -100.0, "BW": -60.0, "SLBW": -40.0, "S": 0.0, "SLFW": 40.0,
                  "FW": 60.0, "FSFW": 100.0}
 #: the same sets as membership functions, for a centroid Mamdani (the bench against
 #: scikit-fuzzy, the engine's tests): Fig. 10's ticks, shoulders at the ends
-SPEED_MF = {"FSBW": left(-100, -60), "BW": tri(-100, -60, -30), "SLBW": tri(-60, -30, 0),
-            "S": tri(-30, 0, 30), "SLFW": tri(0, 30, 60), "FW": tri(30, 60, 100),
+SPEED_MF = {"FSBW": left(-100, -60), "BW": tri(-100, -60, -40), "SLBW": tri(-60, -40, 0),
+            "S": tri(-40, 0, 40), "SLFW": tri(0, 40, 60), "FW": tri(40, 60, 100),
             "FSFW": right(60, 100)}
 SPEED_UNIVERSE = np.linspace(-100, 100, 201)
 TABLE3_RIGHT = {

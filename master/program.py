@@ -161,6 +161,9 @@ class TelemetryRow(NamedTuple):
     avoiding: int
     obstacle_d_m: float | None
     obstacle_bearing_deg: float | None
+    ekf_sxx_mm2: float  # the EKF's position covariance after the cycle (the view's ellipse)
+    ekf_syy_mm2: float
+    ekf_sxy_mm2: float
     compute_ms: float
 
 
@@ -568,6 +571,11 @@ class Master:
                             ekf_gated=dict(self.ekf.gated) if self.ekf is not None else {},
                             skipped_periods=skipped)
 
+    def _pos_cov(self) -> tuple[float, float, float]:
+        assert self.ekf is not None
+        (p00, p01, _), (_, p11, _) = self.ekf.P[:2].tolist()
+        return p00 * 1e6, p11 * 1e6, p01 * 1e6
+
     def _telemetry(self, c: _Cycle) -> None:
         """One row: the cycle's estimates, measurements, command and link state."""
         assert self.odo is not None and self.ekf is not None and c.next_cmd is not None
@@ -581,7 +589,8 @@ class Master:
             int(r1 is not None), int(r2 is not None), r1.wdt if r1 else None,
             r1.cerr if r1 else None, r2.hdg_invalid if r2 else None,
             r2.pos_lost if r2 else None, int(bool(self._down_since)), int(avoiding),
-            ob.d_m if ob else None, math.degrees(ob.bearing_rad) if ob else None, c.compute_ms)
+            ob.d_m if ob else None, math.degrees(ob.bearing_rad) if ob else None,
+            *self._pos_cov(), c.compute_ms)
         if self._rows is not None:
             self._rows.append(row)
             return

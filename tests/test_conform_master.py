@@ -68,8 +68,15 @@ def test_our_master_passes_every_clause_with_junit(tmp_path):
     assert f"{len(ALL)} passed, 0 failed" in p.stdout
 
 
+#: the broken masters the default suite runs (about 19 s each): the period and the
+#: reaction to a port down; the other three are soak tests (``--soak``), to keep the
+#: default suite under 10 minutes on CI's two cores
+IN_DEFAULT = {"sequential", "stale-while-com2-down"}
+
+
 @pytest.mark.realtime
-@pytest.mark.parametrize("defect", sorted(EXPECTED))
+@pytest.mark.parametrize("defect", [
+    d if d in IN_DEFAULT else pytest.param(d, marks=pytest.mark.soak) for d in sorted(EXPECTED)])
 def test_a_broken_master_fails_exactly_its_clauses(defect):
     cmd = f"{BROKEN} {defect} --com1 {{com1}} --com2 {{com2}} {' '.join(GOAL)}"
     failed, out = failed_of(cmd, EXPECTED[defect])

@@ -9,6 +9,7 @@ import pytest
 
 from master.controllers import (
     CONTROLLERS,
+    FLCAO_PATH,
     TABLE_I,
     TABLE_II,
     IRFlcaoController,
@@ -86,7 +87,8 @@ def test_ir_nav_rule_base_has_the_papers_readable_rule():
 
 def test_flcao_rule_base_has_the_papers_example_and_avoids():
     rules = flcao_rules()
-    assert len(rules) == 55
+    assert len(rules) == 69  # Fig. 8's five path-distance sets, seven angles, then avoidance
+    assert list(FLCAO_PATH) == ["VS", "S", "M", "B", "VB"]
     assert (("VS", "NB", "F", "F", "F", "F"), (0.0, 40.0)) in rules  # V_L 0, V_R B
     c = IRFlcaoController(RobotParams())
     # clear: goal straight ahead on the path, both wheels equal

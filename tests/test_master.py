@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from firmware_emu.rig import Rig, RigConfig
 from master.avoidance import Avoidance, Obstacle, literal, nearest
 from master.estimation import PaperEKF, f, jacobians
-from master.fuzzy import ChoomuangFLC, rule_table, tri
+from master.fuzzy import SPEED_CENTRES, ChoomuangFLC, rule_table, tri
 from master.program import command_from_velocities
 from protocols.errors import ConfigError
 from protocols.link import Clock
@@ -107,7 +107,7 @@ def test_ekf_skips_invalid_measurements_and_wraps_heading():
 def test_flc_paper_examples_and_directions():
     flc = ChoomuangFLC()
     right, left = flc(0.0, 1.0)  # ZE and N: left SLBW, right SLFW: straight, slowly
-    assert right == pytest.approx(30.0) and left == pytest.approx(-30.0)
+    assert right == pytest.approx(SPEED_CENTRES["SLFW"]) and left == pytest.approx(-40.0)
     right, left = flc(0.0, 0.0)  # every Z rule says S
     assert right == 0 and left == 0
     right, left = flc(30.0, 2.0)  # theta_error > 0 turns clockwise: left faster forward

@@ -9,7 +9,8 @@ The layers, bottom to top: ``protocols`` < ``sim`` < ``firmware_emu`` < ``master
 ``sim`` nor ``firmware_emu``.  Inside ``tools``: ``tools.report``, ``tools.args`` and
 ``tools.process`` <
 ``tools.harness`` < ``tools.capture``, ``tools.conform``, ``tools.experiments``,
-``tools.testing`` (the HIL test API) < ``tools.bench`` (it measures the others) and
+``tools.testing`` (the HIL test API), ``tools.view`` < ``tools.bench`` (it measures the
+others) and
 ``tools.pytest_plugin`` < ``tools.cli``.
 """
 
@@ -27,6 +28,7 @@ LAYER = {"protocols": 0, "sim": 1, "firmware_emu": 2, "master": 3, "tools": 4}
 FORBIDDEN = {"master": {"sim", "firmware_emu"}}
 TOOLS_LAYER = {"report": 0, "args": 0, "layers": 0, "process": 0, "portcheck": 0,
                "harness": 1, "capture": 2, "conform": 2, "experiments": 2, "testing": 2,
+               "view": 2,
                "bench": 3, "pytest_plugin": 3, "cli": 4}
 
 

@@ -17,7 +17,7 @@ from tools.args import nonneg_float, point, positive_int, probability  # noqa: F
 
 SUBCOMMANDS = ["tools.cli.bench", "tools.cli.rig", "tools.cli.master", "tools.cli.run",
                "tools.cli.conform", "tools.cli.experiment", "tools.cli.tap",
-               "tools.cli.replay", "tools.cli.ports"]
+               "tools.cli.replay", "tools.cli.ports", "tools.cli.view"]
 
 
 class UsageError(Exception):

@@ -153,8 +153,13 @@ def run_main(args: argparse.Namespace) -> int:
     if scenario.goal is None:
         raise ConfigError(f"scenario {scenario.name} has no [goal]")
     _probe_interface(args.interface, args.channel)
+    view_mode = getattr(args, "view", None)
+    if view_mode:
+        from tools.view.live import check_mode
+        check_mode(view_mode)
     from tools.cli.run import run_folder
     out = run_folder(args.out, f"can-{scenario.name}")
+    (out / "scenario.txt").write_text(str(Path(scenario.source).resolve()) + "\n")
     g = scenario.data["goal"]
     limit = args.time_limit or scenario.data["scenario"]["duration_s"]
     log = args.can_log or str(out / "bus.log")
@@ -179,7 +184,21 @@ def run_main(args: argparse.Namespace) -> int:
         finally:
             await rig.stop()
 
-    res, rig = run_loop(main)
+    view = None
+    if view_mode:
+        if args.can_log:
+            raise ConfigError("--view follows the run folder's bus.log: leave out --can-log")
+        from tools.view.live import LiveView
+        view = LiveView(out, view_mode, str(Path(scenario.source).resolve()),
+                        f"hil run --can {scenario.name}")
+        if view.url and not args.json:
+            print(f"hil run --can: viewer: {view.url}", file=sys.stderr, flush=True)
+    try:
+        res, rig = run_loop(main)
+    except BaseException:
+        if view is not None:
+            view.stop()
+        raise
     sim = rig.sim
     truth = sim.truth
     with (out / "truth.csv").open("w", newline="") as f:
@@ -213,9 +232,12 @@ def run_main(args: argparse.Namespace) -> int:
         "line_distance_max_m": round(max((d for _, d in res.z_distance_m), default=0.0), 4),
         "bus_log": log, "run_dir": str(out),
     }
+    if view is not None and view_mode != "web":
+        rec = view.stop()
+        summary["recording"] = str(rec) if rec else None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(summary), flush=True)
     else:
         print(f"scenario {scenario.name} (CAN): {res.reason} in {res.time_s:.1f} s, path "
               f"{summary['path_length_m']:.2f} m, {summary['collisions']} collisions, "
@@ -224,4 +246,6 @@ def run_main(args: argparse.Namespace) -> int:
               f" mm; bad frames {summary['checksum_errors']}; SONAR to DRIVE_CMD p50 "
               f"{summary['reaction_ms_p50']} ms; bus log {log}")
         print(f"run folder: {out}")
+    if view is not None and view_mode == "web":
+        view.stop()
     return 0 if res.goal_reached else 3

@@ -31,8 +31,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Known experiments: " + ", ".join(EXPERIMENTS))
     p.add_argument("name", nargs="?", help="experiment name (--list shows them)")
     p.add_argument("--list", action="store_true", help="list the experiments and exit")
-    p.add_argument("--seeds", type=positive_int, default=5,
-                   help="seeds per case (default 5; the direction's test needs at least 5)")
+    p.add_argument("--seeds", type=positive_int, default=None,
+                   help="seeds per case (default: the experiment's, 5, or 30 for it2-vs-t1; "
+                   "the direction's test needs at least 5)")
     p.add_argument("--no-controls", action="store_true",
                    help="skip the controls (the runs that prove the verdict can flip)")
     p.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
@@ -96,7 +97,8 @@ def main(args: argparse.Namespace) -> int:
     exp = EXPERIMENTS.get(args.name)
     if exp is None:
         raise ConfigError(f"unknown experiment {args.name!r}; known: {_known()}")
-    seeds = list(range(args.seed, args.seed + args.seeds))
+    n_seeds = args.seeds or exp.default_seeds
+    seeds = list(range(args.seed, args.seed + n_seeds))
     cases = exp.all_cases(seeds, args.real_time, controls=not args.no_controls)
     from tools.cli.run import run_folder
     out = run_folder(args.out, f"experiment-{exp.name}")

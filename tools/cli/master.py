@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 from typing import IO, Any
 
 from master.program import MasterConfig, MasterError, MasterResult
@@ -49,6 +50,8 @@ def add_master_arguments(p: argparse.ArgumentParser) -> None:
                    help="deadband compensation, fraction of full duty (default 0.06)")
     p.add_argument("--give-up-s", type=nonneg_float, default=3.0,
                    help="exit when a link stays down this long (default 3 s)")
+    from tools.view.live import add_view_argument
+    add_view_argument(p)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -72,11 +75,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def open_telemetry(path: str | None) -> IO[str] | None:
+def open_telemetry(path: str | None, line_buffered: bool = False) -> IO[str] | None:
+    """The telemetry CSV; ``line_buffered`` (a view follows it): every row reaches the file
+    as it is written, a write(2) of about 250 bytes a cycle, instead of every 8 KiB."""
     if not path:
         return None
     try:
-        return open(path, "w", newline="")  # noqa: SIM115
+        return open(path, "w", newline="", buffering=1 if line_buffered else -1)  # noqa: SIM115
     except OSError as e:
         raise ConfigError(f"--telemetry {path}: {e.strerror}") from None
 
@@ -94,8 +99,19 @@ def main(args: argparse.Namespace) -> int:
     if missing:
         raise ConfigError(f"the following arguments are required: {', '.join(missing)}")
     refuse_ir_controller(args.controller)
-    tel = open_telemetry(args.telemetry)
+    view, folder = None, None
+    if args.view:  # it follows the telemetry: next to --telemetry, or in a run folder
+        from tools.cli.run import run_folder
+        from tools.view.live import view_folder
+        folder, args.telemetry = view_folder(args.view, args.telemetry,
+                                             lambda: run_folder(None, "master"), "telemetry.csv")
+    tel = open_telemetry(args.telemetry, line_buffered=bool(args.view))
     line = LiveLine("hil master", lambda: "", enabled=False if args.quiet else None)
+    if args.view and folder is not None:
+        from tools.view.live import LiveView
+        view = LiveView(folder, args.view, None, "hil master", telemetry=Path(args.telemetry))
+        line.say(f"view: {folder / 'recording.rrd'}"
+                 + (f", viewer {view.url}" if view.url else ""))
     cfg = MasterConfig(goal=args.goal, start=args.start, tolerance_m=args.tolerance,
                        time_limit_s=args.time_limit, avoidance=args.avoidance,
                        min_duty=args.min_duty, give_up_s=args.give_up_s, telemetry=tel,
@@ -113,6 +129,8 @@ def main(args: argparse.Namespace) -> int:
     finally:
         if tel is not None:
             tel.close()
+    if view is not None and args.view != "web":
+        view.stop()
     if failure is not None:
         print(f"hil master: error: {failure}", file=sys.stderr)
     if args.json:
@@ -123,6 +141,8 @@ def main(args: argparse.Namespace) -> int:
               f"{res.com1['timeouts']} timeouts, {res.com1['implausible']} implausible; COM2 "
               f"{res.com2['frames']} frames, {res.com2['timeouts']} timeouts, "
               f"{res.com2['implausible']} implausible, {res.com2['stale']} stale")
+    if view is not None and args.view == "web":
+        view.stop()
     return exit_status(res, failure)
 
 

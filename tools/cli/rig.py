@@ -70,6 +70,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_rig_arguments(p)
     p.add_argument("--links", metavar="DIR", help="create DIR/com1, DIR/com2, DIR/vision links")
     p.add_argument("--truth", metavar="FILE", help="ground truth CSV (time.monotonic() s)")
+    from tools.view.live import add_view_argument
+    add_view_argument(p)
     p.add_argument("--board1-port", metavar="PORT", help="serve board I on this tty or URL")
     p.add_argument("--board2-port", metavar="PORT", help="serve board II on this tty or URL")
     p.add_argument("--no-vision", action="store_true", help="do not serve the vision source")
@@ -125,6 +127,14 @@ def main(args: argparse.Namespace) -> int:
         return rig_main(args)
     if args.links:
         check_links_dir(args.links)
+    folder = None
+    if args.view:  # it follows the truth and the fault log: next to --truth, or a folder
+        from tools.cli.run import run_folder
+        from tools.view.live import view_folder
+        folder, args.truth = view_folder(args.view, args.truth, lambda: run_folder(None, "rig"),
+                                         "truth.csv")
+        if not args.fault_log:
+            args.fault_log = str(folder / "faults.jsonl")
     if args.truth:
         try:
             Path(args.truth).open("a").close()
@@ -140,9 +150,20 @@ def main(args: argparse.Namespace) -> int:
             Path(args.pcap).open("ab").close()
         except OSError as e:
             raise ConfigError(f"--pcap {args.pcap}: {e.strerror}") from None
+    view = None
+    if folder is not None:
+        from tools.view.live import LiveView
+        (folder / "scenario.txt").write_text(str(Path(cfg.scenario.source).resolve()) + "\n")
+        view = LiveView(folder, args.view, str(Path(cfg.scenario.source).resolve()), "hil rig")
+        print(f"hil rig: view: {folder / 'recording.rrd'}"
+              + (f", viewer {view.url}" if view.url else ""), file=sys.stderr, flush=True)
     try_realtime_priority()
     rfc = (args.bind, args.rfc2217) if args.rfc2217 is not None else None
-    return run(lambda: serve(cfg, args.links, args.duration, rfc))
+    try:
+        return run(lambda: serve(cfg, args.links, args.duration, rfc))
+    finally:
+        if view is not None:
+            view.stop()
 
 
 async def serve(cfg: RigConfig, links: str | None, duration: float,

@@ -73,9 +73,14 @@ def main(args: argparse.Namespace) -> int:
     scenario = cfg_rig.scenario
     if scenario.goal is None:
         raise ConfigError(f"scenario {scenario.name} has no [goal]")
+    if args.view:
+        from tools.view.live import check_mode
+        check_mode(args.view)  # the extra installed, a display for the native viewer
     out = run_folder(args.out, scenario.name)
+    # for hil view of this folder later: the scenario that drew its world
+    (out / "scenario.txt").write_text(str(Path(scenario.source).resolve()) + "\n")
     tel_path = out / "telemetry.csv"
-    tel = open_telemetry(str(tel_path))
+    tel = open_telemetry(str(tel_path), line_buffered=bool(args.view))
     if not args.json:
         print(f"hil run: scenario {scenario.name}, run folder {out}", file=sys.stderr)
     # the rig runs where the user stands: every path it gets is absolute
@@ -91,9 +96,16 @@ def main(args: argparse.Namespace) -> int:
     rig_args += ["--fault-log", str(Path(args.fault_log or out / "faults.jsonl").resolve())]
     res: Any = None
     failure: str | None = None
+    view = None
     rig = RigChild(*rig_args)
     try:
         with rig:
+            if args.view:
+                from tools.view.live import LiveView
+                view = LiveView(out, args.view, str(Path(scenario.source).resolve()),
+                                f"hil run {scenario.name}")
+                if view.url and not args.json:
+                    print(f"hil run: viewer: {view.url}", file=sys.stderr, flush=True)
             progress = _Progress(not args.json)
             line = LiveLine("hil run", lambda: "",
                             enabled=False if (args.quiet or args.json) else None)
@@ -124,13 +136,20 @@ def main(args: argparse.Namespace) -> int:
     else:
         summary = {"scenario": scenario.name, "goal_reached": False,
                    "reason": f"error: {failure}", "run_dir": str(out)}
+    if view is not None and args.view != "web":  # web: after the summary (it waits)
+        rec = view.stop()
+        summary["recording"] = str(rec) if rec else None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if failure is not None:
         print(f"hil run: error: {failure}", file=sys.stderr)
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(summary), flush=True)
     elif res is not None:
         print_summary(summary)
+        if summary.get("recording"):
+            print(f"recording: {summary['recording']} (hil view {out})")
+    if view is not None and args.view == "web":
+        view.stop()
     return exit_status(res, failure)
 
 

@@ -80,6 +80,14 @@ class Control:
     #: (old, new): the cases run by controller ``old`` run ``new`` instead (serial)
     swap: tuple[str, str] | None = None
 
+    def changes(self, case: Case) -> bool:
+        """Whether this control runs ``case`` differently (the others it takes from the
+        experiment's own results: the same runs, bit for bit)."""
+        if not case.group.startswith(self.only):
+            return False
+        return bool(self.scenario_set or self.options) or bool(
+            self.swap and case.controller == self.swap[0])
+
 
 @dataclass
 class Experiment:
@@ -91,6 +99,7 @@ class Experiment:
     #: the verdicts from results alone (the report's, and each control's)
     judge: Callable[[list[dict[str, Any]]], list[Verdict]]
     controls: tuple[Control, ...] = ()
+    default_seeds: int = 5  # the direction's test needs at least 5
 
     def all_cases(self, seeds: Sequence[int], real_time: bool,
                   controls: bool = True) -> list[Case]:
@@ -103,7 +112,7 @@ class Experiment:
                             options=k.options + c.options,
                             controller=c.swap[1] if c.swap and k.controller == c.swap[0]
                             else k.controller)
-                    for k in main if k.group.startswith(c.only)]
+                    for k in main if c.changes(k)]
         return out
 
 
@@ -114,11 +123,18 @@ def main_results(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [r for r in results if not r.get("group", "").startswith(CONTROL)]
 
 
-def control_results(results: list[dict[str, Any]], name: str) -> list[dict[str, Any]]:
-    """A control's results, with their groups as the experiment's own."""
-    pre = f"{CONTROL}{name}:"
-    return [{**r, "group": r["group"][len(pre):]} for r in results
-            if r.get("group", "").startswith(pre)]
+def control_results(results: list[dict[str, Any]], control: Control) -> list[dict[str, Any]]:
+    """A control's results, with their groups and labels as the experiment's own: its
+    own runs, and the experiment's runs of the cases it does not change."""
+    pre, lab = f"{CONTROL}{control.name}:", f"{control.name}: "
+    own = [{**r, "group": r["group"][len(pre):], "label": r["label"][len(lab):]}
+           for r in results if r.get("group", "").startswith(pre)]
+    if not own:
+        return []
+    redone = {(r["label"], r["seed"]) for r in own}
+    same = [r for r in main_results(results) if r.get("group", "").startswith(control.only)
+            and (r["label"], r["seed"]) not in redone]
+    return same + own
 
 
 @dataclass(frozen=True)
@@ -141,7 +157,7 @@ class ControlResult:
 def judge_controls(exp: Experiment, results: list[dict[str, Any]]) -> list[ControlResult]:
     out = []
     for c in exp.controls:
-        rs = control_results(results, c.name)
+        rs = control_results(results, c)
         if not rs:
             continue
         vs = exp.judge(rs)
@@ -329,7 +345,14 @@ def table5_report(results: list[dict[str, Any]], out: Path) -> Report:
 
 # -- IT2 against type-1 --------------------------------------------------------------
 IT2_RUNS = ("it2-free", "it2-obstacles")
-IT2_CONTROLLERS = ("it2-t1", "it2-it2")
+#: the footprints swept; 0.2 (``it2-it2``) is the one the verdicts judge
+IT2_FOUS = (0.1, 0.2, 0.3, 0.4)
+IT2_CONTROLLERS = ("it2-t1", "it2-it2", *(f"it2-it2-fou{f}" for f in IT2_FOUS if f != 0.2))
+
+
+def _fou_of(controller: str) -> float:
+    return 0.0 if controller == "it2-t1" else (
+        0.2 if controller == "it2-it2" else float(controller.rsplit("fou", 1)[1]))
 
 
 def it2_cases(seeds: Sequence[int], real_time: bool) -> list[Case]:
@@ -362,6 +385,21 @@ def it2_judge(results: list[dict[str, Any]]) -> list[Verdict]:
     return out
 
 
+def it2_sweep(ok: list[dict[str, Any]]) -> dict[tuple[str, str, float], Verdict]:
+    """Every footprint against type-1, per run and metric (the same paired test)."""
+    out = {}
+    for sc in IT2_RUNS:
+        t1 = [r for r in ok if r["group"] == sc and r["controller"] == "it2-t1"]
+        for c in IT2_CONTROLLERS[1:]:
+            runs = [r for r in ok if r["group"] == sc and r["controller"] == c]
+            for key, what in IT2_METRICS:
+                a, b = _by_seed(t1, key), _by_seed(runs, key)
+                seeds = sorted(set(a) & set(b))
+                out[(sc, key, _fou_of(c))] = paired(f"{sc} fou {_fou_of(c)}: {what}",
+                                                    [a[k] for k in seeds], [b[k] for k in seeds])
+    return out
+
+
 def it2_report(results: list[dict[str, Any]], out: Path) -> Report:
     ok = _ok(main_results(results))
     metrics = (("time_s", "time to target (s)", 2), ("path_length_m", "path length (m)", 3),
@@ -372,7 +410,7 @@ def it2_report(results: list[dict[str, Any]], out: Path) -> Report:
     numbers: dict[str, Any] = {}
     figs = []
     for sc in IT2_RUNS:
-        for c in IT2_CONTROLLERS:
+        for c in IT2_CONTROLLERS[:2]:
             runs = [r for r in ok if r["group"] == sc and r["controller"] == c]
             reached = sum(r["goal_reached"] for r in runs)
             lines.append(f"| {sc} | {c} | {reached}/{len(runs)} | " + " | ".join(
@@ -389,7 +427,7 @@ def it2_report(results: list[dict[str, Any]], out: Path) -> Report:
         P = _plot()
         f, axes = P.plt.subplots(1, len(IT2_RUNS), figsize=(11, 3.6), dpi=110)
         for sc, ax in zip(IT2_RUNS, axes, strict=True):
-            for c, col in zip(IT2_CONTROLLERS, ("C0", "C1"), strict=True):
+            for c, col in zip(IT2_CONTROLLERS[:2], ("C0", "C1"), strict=True):
                 r = next((r for r in ok if r["group"] == sc and r["controller"] == c), None)
                 if r:
                     ax.plot(r["trace"]["t"], r["trace"]["omega"], color=col, lw=0.9, label=c)
@@ -399,12 +437,48 @@ def it2_report(results: list[dict[str, Any]], out: Path) -> Report:
         P.save(f, p)
         figs.append(p.name)
     verdicts = it2_judge(ok)
-    md = [f"Measured over {len({r['seed'] for r in ok})} seeds (mean ± standard deviation). "
-          "Both controllers use the same tables I and II, the same switch (the avoidance "
+    sweep = it2_sweep(ok)
+    sw = ["| run | footprint | " + " | ".join(f"{w}: IT2/type-1 (95 % CI), p"
+                                             for _, w in IT2_METRICS) + " |",
+          "|---|---|" + "---|" * len(IT2_METRICS)]
+    for sc in IT2_RUNS:
+        for f_ in IT2_FOUS:
+            cells = []
+            for key, _ in IT2_METRICS:
+                v = sweep.get((sc, key, f_))
+                cells.append("-" if v is None or v.outcome == NOT_CHECKED else
+                             f"{v.figure:.4f} ({v.ci[0]:.4f} to {v.ci[1]:.4f}), {v.p_value:.2g}")
+            sw.append(f"| {sc} | {f_} | " + " | ".join(cells) + " |")
+    if sweep:
+        P = _plot()
+        f, axes = P.plt.subplots(1, len(IT2_METRICS), figsize=(12, 3.6), dpi=110)
+        for (key, what), ax in zip(IT2_METRICS, axes, strict=True):
+            for sc, col in zip(IT2_RUNS, ("C0", "C1"), strict=True):
+                vs = [sweep[(sc, key, f_)] for f_ in IT2_FOUS if (sc, key, f_) in sweep]
+                if not vs:
+                    continue
+                fs = [f_ for f_ in IT2_FOUS if (sc, key, f_) in sweep]
+                y = np.array([v.figure for v in vs])
+                err = np.array([[v.figure - v.ci[0] for v in vs], [v.ci[1] - v.figure for v in vs]])
+                ax.errorbar(fs, y, yerr=np.nan_to_num(err), fmt="o-", color=col, capsize=3,
+                            label=sc)
+            ax.axhline(1.0, color="0.4", ls=":")
+            P.style(ax, what, "footprint (fou)", "IT2 / type-1")
+        axes[0].legend(fontsize=8)
+        p = out / "fou_sweep.png"
+        P.save(f, p)
+        figs.append(p.name)
+    md = [f"Measured over {len({r['seed'] for r in ok})} seeds (mean ± standard deviation), "
+          "paired by seed (the same sensor noise and slip on both sides). "
+          "Both controllers use the same tables I and II and the same switch (the avoidance "
           "table while a camera obstacle is within 1 m and 70 degrees of the heading, held "
-          "1 s) and the same consequent centres; type-1 defuzzifies by the weighted average "
-          "of the centres, IT2 by Karnik-Mendel over the same centres with a footprint of "
-          "0.2 (docs/controllers.md).", "", *lines, "", *_verdict_lines(verdicts)]
+          "1 s). Type-1 defuzzifies by the weighted average of the output sets' centroids; "
+          "IT2 has interval sets everywhere, outputs included (each enters by its centroid "
+          "interval), and Karnik-Mendel type reduction (docs/controllers.md). The verdicts "
+          "judge the footprint 0.2; the sweep below shows the others.", "", *lines, "",
+          "The footprint swept (IT2 against type-1, ratio of the means, the bootstrap 95 % "
+          "confidence interval over the seeds, and the one-sided Wilcoxon p):", "", *sw, "",
+          *_verdict_lines(verdicts)]
     return Report("\n".join(md) + _failures(results), combined(verdicts), figs, numbers,
                   verdicts)
 
@@ -587,7 +661,8 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
                "IT2 reaches the target faster, more smoothly and by a shorter path.",
                it2_cases, it2_report, it2_judge, (
                    Control("same-controller", "type-1 on both sides: nothing to find",
-                           (NOT_SUPPORTED,), swap=("it2-it2", "it2-t1")),)),
+                           (NOT_SUPPORTED,), swap=("it2-it2", "it2-t1")),),
+               default_seeds=30),
     Experiment("adaptive-line", "Adaptive against non-adaptive virtual line tracking (CAN)",
                "The non-adaptive law departs from the line by more than 5 cm and does not "
                "converge; the adaptive one brings the error close to zero. The obstacle run "

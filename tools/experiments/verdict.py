@@ -39,6 +39,8 @@ class Verdict:
     paper: float | None  # the paper's figure, if it gives one
     p_value: float  # one-sided paired Wilcoxon signed-rank, for the direction
     n: int  # seeds
+    #: the figure's 95 % confidence interval (bootstrap over the paired runs)
+    ci: tuple[float, float] = (math.nan, math.nan)
 
     @property
     def ok(self) -> bool:
@@ -55,14 +57,15 @@ class Verdict:
         else:
             where = "inside" if lo <= self.paper <= hi else "outside"
             paper = f"the paper's {self.paper:.3g} is {where}"
-        return (f"{self.claim}: **{self.outcome}** (ours {self.figure:.3g}, per-seed band "
+        ci = "" if math.isnan(self.ci[0]) else f", 95 % CI {self.ci[0]:.3g} to {self.ci[1]:.3g}"
+        return (f"{self.claim}: **{self.outcome}** (ours {self.figure:.3g}{ci}, per-seed band "
                 f"{lo:.3g} to {hi:.3g}, {paper}; direction p = {self.p_value:.3g} over "
                 f"{self.n} paired runs, needs p < {ALPHA})")
 
     def as_dict(self) -> dict:
         return {"claim": self.claim, "outcome": self.outcome, "figure": self.figure,
                 "band": list(self.band), "paper": self.paper, "p_value": self.p_value,
-                "n": self.n}
+                "n": self.n, "ci": list(self.ci)}
 
 
 def band(values: Sequence[float]) -> tuple[float, float]:
@@ -103,7 +106,23 @@ def paired(claim: str, a: Sequence[float], b: Sequence[float], paper: float | No
         figure = float((xb - xa).mean())
         per_seed = list(xb - xa)
     lo, hi = band(per_seed) if per_seed else (math.nan, math.nan)
-    return Verdict(claim, _outcome(p, paper, lo, hi), figure, (lo, hi), paper, p, len(pairs))
+    return Verdict(claim, _outcome(p, paper, lo, hi), figure, (lo, hi), paper, p, len(pairs),
+                   bootstrap_ci(xa, xb, as_ratio))
+
+
+def bootstrap_ci(a: np.ndarray, b: np.ndarray, as_ratio: bool, n: int = 2000,
+                 seed: int = 0) -> tuple[float, float]:
+    """95 % percentile interval of the figure (b/a of the means, or the mean b - a),
+    resampling the pairs; seeded, so a report is reproducible."""
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(a), size=(n, len(a)))
+    ra, rb = a[idx].mean(axis=1), b[idx].mean(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = rb / ra if as_ratio else rb - ra
+    f = f[np.isfinite(f)]
+    if not len(f):
+        return math.nan, math.nan
+    return float(np.percentile(f, 2.5)), float(np.percentile(f, 97.5))
 
 
 def _outcome(p: float, paper: float | None, lo: float, hi: float) -> str:

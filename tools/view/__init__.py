@@ -1,0 +1,1 @@
+"""The live view and recordings of a run (Rerun), and exports for other viewers."""
