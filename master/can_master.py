@@ -128,6 +128,16 @@ class CanMaster:
                 fy -= mag * math.sin(b)
         return fx, fy
 
+    def impedance_step(self, dt: float) -> float:
+        """One period of the impedance (the paper's eqs. 25-28): the rotation psi of the
+        target, its size from the push along the motion, its side from the normal one."""
+        fx, fy = self._force()
+        f_t = max(0.0, -fx)  # along the motion: the push against it
+        if abs(fy) > 1e-6:
+            self._side = math.copysign(1.0, fy)
+        self.gamma_imp += dt * (f_t - self.cfg.K * self.gamma_imp) / self.cfg.B
+        return self.gamma_imp * self._side
+
     def _send(self, name: str, fields: dict) -> None:
         self.port.send(*cdb.encode(name, fields))
 
@@ -175,12 +185,7 @@ class CanMaster:
                     started = True
                 target = cfg.target
                 if cfg.avoid:
-                    fx, fy = self._force()
-                    f_t = max(0.0, -fx)  # along the motion: the push against it
-                    if abs(fy) > 1e-6:
-                        self._side = math.copysign(1.0, fy)
-                    self.gamma_imp += PERIOD_S * (f_t - cfg.K * self.gamma_imp) / cfg.B
-                    self.psi = self.gamma_imp * self._side
+                    self.psi = self.impedance_step(PERIOD_S)
                     if abs(self.psi) > 1e-3:
                         dx, dy = target[0] - x, target[1] - y
                         c, s = math.cos(self.psi), math.sin(self.psi)

@@ -144,7 +144,7 @@ def _pyit2fls_reference(it2: IntervalType2, xs: list[np.ndarray]) -> np.ndarray:
         for r, cols in enumerate(it2.idx):
             f_up = min_t_norm(*[ups[i][j, n] for i, j in enumerate(cols)])
             f_lo = min_t_norm(*[los[i][j, n] for i, j in enumerate(cols)])
-            rows.append([it2.centres[r], it2.centres[r], min(f_lo, f_up), f_up])
+            rows.append([it2.c_l[r], it2.c_r[r], min(f_lo, f_up), f_up])
         yl, yr = KM_algorithm(np.array(rows))
         result.append((yl + yr) / 2)
     return np.array(result)
@@ -164,6 +164,38 @@ def test_interval_type2_agrees_with_pyit2fls_on_a_grid(fou):
         ours = it2(d, a)
         ref = _pyit2fls_reference(it2, [d, a])
         assert np.max(np.abs(ours - ref)) < 1e-6
+
+
+@pytest.mark.parametrize("fou", [0.1, 0.3])
+def test_interval_output_sets_agree_with_pyit2fls(fou):
+    """The IT2 paper's controller as shipped: interval output sets too, each entering by
+    its centroid interval; pyit2fls's KM takes the same [c_l, c_r] per rule."""
+    from master.controllers import IT2_ANGLE, IT2_DIST, TABLE_I, evenly, it2_outputs, table_rules
+    dist, ang = evenly(IT2_DIST, 0.0, 30.0), evenly(IT2_ANGLE, -3.0, 3.0)
+    g_d, g_a = np.meshgrid(np.linspace(0, 30, 15), np.linspace(-3, 3, 15))
+    d, a = g_d.ravel(), g_a.ravel()
+    for which, cs in ((0, it2_outputs(["VS", "S", "F", "VF"], 0, 0.2, fou)),
+                      (1, it2_outputs(IT2_ANGLE, -0.8, 0.8, fou))):
+        it2 = IntervalType2("t", [dist, ang], cs, table_rules(TABLE_I, IT2_DIST, which), fou=fou)
+        assert np.all(it2.c_r > it2.c_l)  # the consequents are intervals
+        assert np.max(np.abs(it2(d, a) - _pyit2fls_reference(it2, [d, a]))) < 1e-6
+
+
+def test_the_centroid_of_an_interval_set_brackets_the_type1_one():
+    from master.fuzzy import centroid, it2_centroid
+
+    x = np.linspace(0.0, 1.0, 2001)
+    for mf in (tri(0.2, 0.5, 0.8), tri(0.0, 0.1, 0.6), right(0.6, 1.0)):
+        c1 = float(centroid(x, mf(x)))
+        lo0, hi0 = it2_centroid(mf, 0.0, 0.0, 1.0)
+        # a grid of 2001 points against the exact integral: within 2e-4
+        assert lo0 == pytest.approx(hi0, abs=1e-12) and lo0 == pytest.approx(c1, abs=2e-4)
+        widths = []
+        for fou in (0.1, 0.2, 0.4):
+            lo, hi = it2_centroid(mf, fou, 0.0, 1.0)
+            assert lo < c1 < hi
+            widths.append(hi - lo)
+        assert widths == sorted(widths)  # a wider footprint, a wider centroid interval
 
 
 @settings(max_examples=300, deadline=None)

@@ -60,7 +60,7 @@ class Verdict:
         ci = "" if math.isnan(self.ci[0]) else f", 95 % CI {self.ci[0]:.3g} to {self.ci[1]:.3g}"
         return (f"{self.claim}: **{self.outcome}** (ours {self.figure:.3g}{ci}, per-seed band "
                 f"{lo:.3g} to {hi:.3g}, {paper}; direction p = {self.p_value:.3g} over "
-                f"{self.n} paired runs, needs p < {ALPHA})")
+                f"{self.n} runs, needs p < {ALPHA})")
 
     def as_dict(self) -> dict:
         return {"claim": self.claim, "outcome": self.outcome, "figure": self.figure,
