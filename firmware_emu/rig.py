@@ -46,6 +46,9 @@ class RigConfig:
     truth_path: str | None = None
     fault_log: IO[str] | None = None
     vision: bool = True
+    #: a file that gets every line the vision source serves (the live view draws the
+    #: stereo points from it)
+    vision_log: str | None = None
     pcap: str | None = None  # capture file (pcapng), one interface per port
     coalesce: bool = False  # memory links: each reply written whole at its last byte's time
     ir: bool = False  # keep the nine IR rangers on (read in process: the ICD has no IR board)
@@ -149,7 +152,8 @@ class Rig:
                     self._tasks.append(asyncio.ensure_future(self._window(what, start, dur)))
         if cfg.vision and cfg.transport == "pty":
             self._tmpdir = tempfile.mkdtemp(prefix="hil-rig-")
-            self.vision = VisionServer(self.sim, self.t0, os.path.join(self._tmpdir, "vision"))
+            self.vision = VisionServer(self.sim, self.t0, os.path.join(self._tmpdir, "vision"),
+                                       log_path=cfg.vision_log)
             await self.vision.start()
             self.paths["vision"] = self.vision.path
         if cfg.truth_path:

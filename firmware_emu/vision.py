@@ -31,10 +31,12 @@ def points_message(t: float, pts: np.ndarray) -> dict[str, Any]:
 
 
 class VisionServer:
-    def __init__(self, sim: Simulator, t0: float, path: str) -> None:
+    def __init__(self, sim: Simulator, t0: float, path: str, log_path: str | None = None
+                 ) -> None:
         self.sim = sim
         self.t0 = t0
         self.path = path
+        self._log = open(log_path, "w") if log_path else None  # noqa: SIM115
         self._clients: set[asyncio.StreamWriter] = set()
         self._server: asyncio.AbstractServer | None = None
         self._last_t = -1.0
@@ -58,7 +60,11 @@ class VisionServer:
         if r.stereo_t == self._last_t:
             return
         self._last_t = r.stereo_t
-        line = (json.dumps(points_message(self.t0 + r.stereo_t, r.stereo)) + "\n").encode()
+        text = json.dumps(points_message(self.t0 + r.stereo_t, r.stereo)) + "\n"
+        if self._log is not None:
+            self._log.write(text)
+            self._log.flush()
+        line = text.encode()
         for w in list(self._clients):
             try:
                 w.write(line)
@@ -66,6 +72,9 @@ class VisionServer:
                 self._clients.discard(w)
 
     async def close(self) -> None:
+        if self._log is not None:
+            self._log.close()
+            self._log = None
         for w in list(self._clients):
             w.close()
         if self._server is not None:

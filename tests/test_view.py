@@ -58,7 +58,7 @@ def test_a_viewed_run_leaves_a_recording_with_one_pose_per_telemetry_row(viewed_
     assert n["/world/ekf/pose"] == tel and n["/world/odometry"] == tel
     # the world, the series and the links, and the injected faults among the events
     assert n["STATIC/world/goal"] == n["STATIC/world/obstacles/drum"] == 1
-    for e in ("/world/truth", "/world/ekf/covariance",
+    for e in ("/world/truth", "/world/ekf/covariance", "/world/stereo",
               "/series/heading/truth_deg", "/series/error/ekf_mm", "/links/com1/exchange_ms",
               "/links/com1/floor_ms", "/links/deadline_ms", "/links/com1/timeout",
               "/links/events", "/world/paths/truth"):

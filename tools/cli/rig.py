@@ -70,6 +70,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_rig_arguments(p)
     p.add_argument("--links", metavar="DIR", help="create DIR/com1, DIR/com2, DIR/vision links")
     p.add_argument("--truth", metavar="FILE", help="ground truth CSV (time.monotonic() s)")
+    p.add_argument("--vision-log", metavar="FILE",
+                   help="write every stereo frame the vision source serves (JSON lines)")
     from tools.view.live import add_view_argument
     add_view_argument(p)
     p.add_argument("--board1-port", metavar="PORT", help="serve board I on this tty or URL")
@@ -135,12 +137,20 @@ def main(args: argparse.Namespace) -> int:
                                          "truth.csv")
         if not args.fault_log:
             args.fault_log = str(folder / "faults.jsonl")
+        if not args.vision_log and not args.no_vision:
+            args.vision_log = str(folder / "vision.jsonl")
     if args.truth:
         try:
             Path(args.truth).open("a").close()
         except OSError as e:
             raise ConfigError(f"--truth {args.truth}: {e.strerror}") from None
+    if args.vision_log:
+        try:
+            Path(args.vision_log).open("a").close()
+        except OSError as e:
+            raise ConfigError(f"--vision-log {args.vision_log}: {e.strerror}") from None
     cfg = rig_config(args, truth_path=args.truth, board1_port=args.board1_port,
+                     vision_log=args.vision_log,
                      board2_port=args.board2_port, vision=not args.no_vision,
                      watchdog=not args.no_watchdog, pacing=not args.no_pacing,
                      accept_bad_checksum=args.accept_bad_checksum, pcap=args.pcap,

@@ -86,6 +86,7 @@ def main(args: argparse.Namespace) -> int:
     # the rig runs where the user stands: every path it gets is absolute
     rig_args = ["--scenario", str(Path(scenario.source).resolve()),
                 "--truth", str((out / "truth.csv").resolve()),
+                "--vision-log", str((out / "vision.jsonl").resolve()),
                 "--baud", str(args.baud),
                 "--fw-latency-ms", ",".join(str(v * 1000) for v in args.fw_latency_ms),
                 "--fault-seed", str(args.fault_seed), "--adapter", args.adapter]

@@ -121,6 +121,7 @@ class RunFolder:
         self.telemetry = CsvTail(telemetry or path / "telemetry.csv")
         self.truth = CsvTail(path / "truth.csv")
         self._faults = TailReader(path / "faults.jsonl")
+        self._vision = TailReader(path / "vision.jsonl")
         self.can = CanLogTail(path / "bus.log")
 
     def poll(self) -> tuple[list[dict], list[dict], list[dict]]:
@@ -134,6 +135,16 @@ class RunFolder:
 
     def poll_can(self) -> list[tuple[float, str, dict[str, Any]]]:
         return self.can.poll()
+
+    def poll_vision(self) -> list[dict[str, Any]]:
+        """The stereo frames the rig served ({"t", "points"}, robot frame)."""
+        out = []
+        for ln in self._vision.poll():
+            try:
+                out.append(json.loads(ln))
+            except json.JSONDecodeError:
+                continue
+        return out
 
     def scenario_name(self) -> str | None:
         """The scenario the run used: ``scenario.txt`` (written at its start) or its

@@ -187,10 +187,11 @@ class Follower:
 
     def run(self, parent: int) -> None:
         while not self.stop.wait(POLL_S):
-            self.scene.add(*self.source.poll(), self.source.poll_can())
+            self.scene.add(*self.source.poll(), self.source.poll_can(),
+                           self.source.poll_vision())
             if os.getppid() != parent:  # the run died without telling us
                 break
-        self.scene.add(*self.source.poll(), self.source.poll_can())
+        self.scene.add(*self.source.poll(), self.source.poll_can(), self.source.poll_vision())
         self.scene.finish()
         self.rec.flush()
         self.rec.disconnect()
@@ -272,7 +273,7 @@ class LiveView:
             rec.send_recording_name(self.name)
             scene = Scene(rec, scenario)
             rf = RunFolder(self.folder, self.telemetry)
-            scene.add(*rf.poll(), rf.poll_can())
+            scene.add(*rf.poll(), rf.poll_can(), rf.poll_vision())
             scene.finish()
             rec.flush()
             rec.disconnect()

@@ -3,7 +3,8 @@
 ``Scene`` turns a run folder's rows (``tools.view.folder``) into Rerun entities on one
 timeline, ``t`` (seconds since the run's first row):
 
-- ``world/``: the obstacles and the goal (static), the truth (``world/truth``), the
+- ``world/``: the obstacles and the goal (static), the stereo camera's points
+  (``world/stereo``, from the rig's ``vision.jsonl``), the truth (``world/truth``), the
   odometry and EKF estimates (``world/odometry``, ``world/ekf/pose``: one point per
   telemetry row), the EKF's heading and its 2-sigma covariance ellipse, the obstacle the
   master sees and the heading its avoidance chose; the layout shows the truth and the two
@@ -87,6 +88,7 @@ class Scene:
         self._cols: dict[str, tuple[list[float], list[Any]]] = {}
         self._floors_logged = False
         self._can = False
+        self._last_pose: tuple[float, float, float] | None = None  # the EKF's, latest
         self._nav: tuple[float, float, float] | None = None
         self._nav_rows: list[tuple[float, float, float]] = []
         self._enabled = True
@@ -176,9 +178,12 @@ class Scene:
 
     # -- feeding -----------------------------------------------------------------------
     def add(self, telemetry: list[dict], truth: list[dict], faults: list[dict],
-            frames: list[tuple[float, str, dict]] | None = None) -> None:
+            frames: list[tuple[float, str, dict]] | None = None,
+            vision: list[dict] | None = None) -> None:
         for r in truth:
             self._truth_row(r)
+        for v in vision or ():
+            self._stereo(v)
         if frames:
             self._can = True
         for fr in frames or ():
@@ -243,6 +248,7 @@ class Scene:
         # the arrows, the ellipse and the obstacle: drawn at 10 Hz, the eye needs no more
         drawn = self.poses % 5 == 0
         if ex is not None and ey is not None and eth is not None:
+            self._last_pose = (ex, ey, eth)
             self._col("world/ekf/pose", t, up(ex, ey))
             self._paths["ekf"].append([ex, ey])
         if drawn and ex is not None and ey is not None and eth is not None:
@@ -350,6 +356,29 @@ class Scene:
         elif name == "SONAR_A":
             self._sonar[:4] = [f[f"range_{i}"] / 1000.0 for i in range(1, 5)]
 
+    def _stereo(self, v: dict) -> None:
+        """A stereo frame's points (robot frame) in the world, placed by the truth's pose
+        at its time (the camera sees from where the robot is), else the EKF's."""
+        if v.get("t") is None or not v.get("points"):
+            return
+        t = self._rel(float(v["t"]))
+        pts = [p for p in v["points"] if p[0] or p[1]]  # (0, 0, 0): nothing seen
+        pose = None
+        if self.truth:
+            i = min(bisect.bisect_left(self.truth, (t,)), len(self.truth) - 1)
+            pose = self.truth[i][1:]
+        elif self._last_pose is not None:
+            pose = self._last_pose
+        self._at(t)
+        if not pts or pose is None:
+            self._log("world/stereo", self.rr.Clear(recursive=False))
+            return
+        x, y, th = pose
+        c, s = math.cos(th), math.sin(th)
+        self._log("world/stereo", self.rr.Points2D(
+            [up(x + px * c - py * s, y + px * s + py * c) for px, py, *_ in pts],
+            radii=0.015, colors=(148, 103, 189)))
+
     def _constants(self) -> None:
         self._log("links/deadline_ms", self.rr.Scalars(DEADLINE_MS))
         for port in ("com1", "com2"):
@@ -453,6 +482,6 @@ def replay(folder: Path, rec: Any, scenario: Any | None) -> Scene:
     sc = Scene(rec, scenario)
     rf = RunFolder(folder)
     tel, tru, fl = rf.poll()
-    sc.add(tel, tru, fl, rf.poll_can())
+    sc.add(tel, tru, fl, rf.poll_can(), rf.poll_vision())
     sc.finish()
     return sc
