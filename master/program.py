@@ -158,6 +158,8 @@ class TelemetryRow(NamedTuple):
     hdg_invalid: int | None
     pos_lost: int | None
     link_down: int
+    com1_checksum_errors: int  # so far (the view marks each new one)
+    com2_checksum_errors: int
     avoiding: int
     obstacle_d_m: float | None
     obstacle_bearing_deg: float | None
@@ -588,7 +590,8 @@ class Master:
             c.vl, cmd.seq, cmd.dir1, cmd.dir2, cmd.brake, cmd.pwm1, cmd.pwm2, c.ms1, c.ms2,
             int(r1 is not None), int(r2 is not None), r1.wdt if r1 else None,
             r1.cerr if r1 else None, r2.hdg_invalid if r2 else None,
-            r2.pos_lost if r2 else None, int(bool(self._down_since)), int(avoiding),
+            r2.pos_lost if r2 else None, int(bool(self._down_since)),
+            self.b1.stats.checksum_errors, self.b2.stats.checksum_errors, int(avoiding),
             ob.d_m if ob else None, math.degrees(ob.bearing_rad) if ob else None,
             *self._pos_cov(), c.compute_ms)
         if self._rows is not None:

@@ -68,10 +68,10 @@ def test_our_master_passes_every_clause_with_junit(tmp_path):
     assert f"{len(ALL)} passed, 0 failed" in p.stdout
 
 
-#: the broken masters the default suite runs (about 19 s each): the period and the
-#: reaction to a port down; the other three are soak tests (``--soak``), to keep the
-#: default suite under 10 minutes on CI's two cores
-IN_DEFAULT = {"sequential", "stale-while-com2-down"}
+#: the broken master the default suite runs (about 19 s each): the period; the other four
+#: are soak tests (``--soak``), to keep the default suite well under 10 minutes on CI's
+#: two cores (542 s in session 7 with two of them)
+IN_DEFAULT = {"sequential"}
 
 
 @pytest.mark.realtime

@@ -250,6 +250,7 @@ def test_main_job_over_ptys_reaches_goal(tmp_path):
 
 
 @pytest.mark.realtime
+@pytest.mark.soak  # 32 s; the virtual fault soak (tests/test_robust_master.py) runs 40 seeds
 def test_one_percent_drops_and_flips_on_both_ports_over_ptys(tmp_path):
     """The fault soak's short real-time run: the issue's command (fault seed 14 once
     jumped odometry 3 m), over ptys with wire timing."""

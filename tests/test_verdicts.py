@@ -70,7 +70,9 @@ def _runs(name: str) -> tuple[list, list]:
     return results, judge_controls(exp, results)
 
 
-@pytest.mark.parametrize("name", sorted(EXPERIMENTS))
+@pytest.mark.parametrize("name", [
+    n if n != "it2-vs-t1" else pytest.param(n, marks=pytest.mark.soak)  # 15 s, a trivial control
+    for n in sorted(EXPERIMENTS)])
 def test_every_experiment_has_a_control_and_it_flips_the_verdict(name):
     """Each control comes out as it must, and changes the outcome of at least one of the
     experiment's claims: a verdict is a measurement that could have gone the other way."""

@@ -41,7 +41,8 @@ def viewed_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     """``hil run --view save --json`` with a fault, from a folder of the user's own."""
     out = tmp_path_factory.mktemp("viewed") / "run"
     p = subprocess.run([sys.executable, "-m", "tools.cli", "run", "--view", "save", "--json",
-                        "--time-limit", "6", "--fault", "com1:drop=0.02", "--out", str(out)],
+                        "--time-limit", "6", "--fault", "com1:drop=0.02",
+                        "--fault", "com1:flip=0.01", "--out", str(out)],
                        cwd=out.parent, capture_output=True, text=True, timeout=120)
     assert p.returncode in (0, 3), p.stderr
     return out, json.loads(p.stdout)
@@ -61,6 +62,7 @@ def test_a_viewed_run_leaves_a_recording_with_one_pose_per_telemetry_row(viewed_
     for e in ("/world/truth", "/world/ekf/covariance", "/world/stereo",
               "/series/heading/truth_deg", "/series/error/ekf_mm", "/links/com1/exchange_ms",
               "/links/com1/floor_ms", "/links/deadline_ms", "/links/com1/timeout",
+              "/links/com1/checksum_error",
               "/links/events", "/world/paths/truth"):
         assert n.get(e, 0) > 0, e
     faults = sum(1 for _ in (out / "faults.jsonl").open())
@@ -89,7 +91,9 @@ def test_hil_view_rebuilds_an_older_folder_and_export_writes_mcap(viewed_run, tm
         reader = make_reader(f)
         summary = reader.get_summary()
         topics = {c.topic: c for c in summary.channels.values()}
-        assert {"/telemetry", "/truth", "/faults"} <= set(topics)
+        # one channel per stream, the raw frames per port and direction among them
+        assert {"/telemetry", "/truth", "/faults", "/com1/to_board", "/com1/to_pc104",
+                "/com2/to_board", "/com2/to_pc104"} <= set(topics)
         assert all(summary.schemas[c.schema_id].encoding == "jsonschema"
                    for c in topics.values())
         per = {}
@@ -98,6 +102,7 @@ def test_hil_view_rebuilds_an_older_folder_and_export_writes_mcap(viewed_run, tm
             if channel.topic == "/telemetry" and per[channel.topic] == 1:
                 first = json.loads(message.data)
     assert per["/telemetry"] == rows(out / "telemetry.csv")
+    assert per["/com1/to_board"] >= per["/telemetry"] - 5  # a command a cycle
     assert "ekf_x_m" in first and "com1_ms" in first
 
 

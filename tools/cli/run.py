@@ -87,6 +87,9 @@ def main(args: argparse.Namespace) -> int:
     rig_args = ["--scenario", str(Path(scenario.source).resolve()),
                 "--truth", str((out / "truth.csv").resolve()),
                 "--vision-log", str((out / "vision.jsonl").resolve()),
+                # every frame both ways, as the boards' side of the wire saw it (hil export
+                # --mcap carries them; Wireshark reads them with our dissector)
+                "--pcap", str((out / "frames.pcapng").resolve()),
                 "--baud", str(args.baud),
                 "--fw-latency-ms", ",".join(str(v * 1000) for v in args.fw_latency_ms),
                 "--fault-seed", str(args.fault_seed), "--adapter", args.adapter]

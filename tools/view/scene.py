@@ -13,7 +13,8 @@ timeline, ``t`` (seconds since the run's first row):
 - ``series/``: the wheel commands and PWM duties, heading (compass as measured, EKF,
   truth), the position errors against the truth, the controller's inputs;
 - ``links/``: per port the exchange time, with the 13.0 / 10.7 ms wire floors and the
-  20 ms deadline drawn, a marker at every timeout, and ``links/events``: link down/up,
+  20 ms deadline drawn, a marker at every timeout and every checksum error, and
+  ``links/events``: link down/up,
   checksum errors, sensor flags and every injected fault from the fault log.
 
 A run without a truth (``hil master`` against real boards) has no truth and no errors:
@@ -89,6 +90,7 @@ class Scene:
         self._floors_logged = False
         self._can = False
         self._last_pose: tuple[float, float, float] | None = None  # the EKF's, latest
+        self._bad: dict[str, float] = {}  # checksum errors so far, per port
         self._nav: tuple[float, float, float] | None = None
         self._nav_rows: list[tuple[float, float, float]] = []
         self._enabled = True
@@ -154,6 +156,9 @@ class Scene:
             self._log(f"links/{port}/timeout", rr.SeriesPoints(
                 names=f"{port.upper()} timeout", markers="cross", marker_sizes=4.0,
                 colors=(214, 39, 40)), static=True)
+            self._log(f"links/{port}/checksum_error", rr.SeriesPoints(
+                names=f"{port.upper()} checksum error", markers="diamond", marker_sizes=5.0,
+                colors=(148, 103, 189)), static=True)
         if scenario is None:
             return
         d = scenario.data
@@ -280,6 +285,11 @@ class Scene:
                     self._col(f"links/{port}/exchange_ms", t, r[f"{port}_ms"])
             else:
                 self._col(f"links/{port}/timeout", t, DEADLINE_MS)
+            bad = r.get(f"{port}_checksum_errors")
+            if bad is not None:
+                if bad > self._bad.get(port, 0):
+                    self._col(f"links/{port}/checksum_error", t, DEADLINE_MS + 1.0)
+                self._bad[port] = bad
         down = bool(r.get("link_down"))
         for flag, what in (("wdt", "WDT (board I's watchdog stopped the motors)"),
                            ("cerr", "CERR (board I saw a bad checksum)"),
