@@ -124,6 +124,17 @@ def test_without_the_extra_view_says_how_to_install_it_and_exits_2(tmp_path):
         "hil run: error: --view needs the viewer, an optional extra: "
         "pip install 'pc104-hil[view]'"]
     assert not (tmp_path / "r").exists()  # refused before anything started
+    folder = tmp_path / "old"  # a run folder, as far as hil view can tell
+    folder.mkdir()
+    (folder / "telemetry.csv").write_text("t_monotonic\n")
+    code = ("import sys; sys.modules['rerun'] = None\n"
+            "from tools.cli import main\n"
+            f"sys.exit(main(['view', {str(folder)!r}]))")
+    p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2 and p.stderr.strip().splitlines() == [
+        "hil view: error: hil view needs the viewer, an optional extra: "
+        "pip install 'pc104-hil[view]'"]
 
 
 def test_the_native_viewer_without_a_display_is_refused_before_the_run(tmp_path, monkeypatch,

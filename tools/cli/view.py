@@ -48,7 +48,7 @@ def build(folder: Path, out: Path) -> int:
     from tools.view.live import require_rerun
     from tools.view.scene import blueprint, replay
 
-    rr = require_rerun()
+    rr = require_rerun("hil view")
     scenario = None
     name = RunFolder(folder).scenario_name()
     if name:
@@ -69,7 +69,7 @@ def main(args: argparse.Namespace) -> int:
     from tools.view.live import Viewer, check_mode, require_rerun
 
     folder = _folder(args.run_dir)
-    require_rerun()
+    require_rerun("hil view")
     if args.save:
         n = build(folder, args.save)
         print(f"hil view: {args.save}: {n} poses")

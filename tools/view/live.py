@@ -36,11 +36,11 @@ INSTALL = "pip install 'pc104-hil[view]'"
 POLL_S = 0.1
 
 
-def require_rerun() -> Any:
+def require_rerun(what: str = "--view") -> Any:
     try:
         import rerun
     except ImportError:
-        raise ConfigError(f"--view needs the viewer, an optional extra: {INSTALL}") from None
+        raise ConfigError(f"{what} needs the viewer, an optional extra: {INSTALL}") from None
     return rerun
 
 
