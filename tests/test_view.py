@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tools.cli import main as cli_main
@@ -165,7 +166,16 @@ def test_the_web_viewer_draws_the_run_in_headless_chromium(viewed_run, tmp_path)
         assert url.startswith("http://127.0.0.1:") and "rerun+http://127.0.0.1:" in url, line
         size = screenshot(url, tmp_path / "viewer.png", timeout_s=60)
         assert size > 60_000  # the loading screen is about 20 kB
-        assert (tmp_path / "viewer.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        # and the run is drawn: the odometry's red path in the world view (the left part;
+        # measured: 600-1800 such pixels in a drawn run, none on the loading screen)
+        from PIL import Image
+
+        from tools.view.scene import COLOURS
+
+        img = np.asarray(Image.open(tmp_path / "viewer.png").convert("RGB"), dtype=int)
+        world = img[:, : img.shape[1] * 3 // 5]
+        red = np.abs(world - np.array(COLOURS["odometry"])).sum(axis=2) < 40
+        assert red.sum() > 200, red.sum()
     finally:
         p.terminate()
         p.wait(10)

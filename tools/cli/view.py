@@ -46,9 +46,9 @@ def build(folder: Path, out: Path) -> int:
     """The recording of ``folder`` from its CSV files into ``out``; the poses logged."""
     from tools.view.folder import RunFolder
     from tools.view.live import require_rerun
-    from tools.view.scene import blueprint, replay
+    from tools.view.scene import record
 
-    rr = require_rerun("hil view")
+    require_rerun("hil view")
     scenario = None
     name = RunFolder(folder).scenario_name()
     if name:
@@ -57,12 +57,8 @@ def build(folder: Path, out: Path) -> int:
             scenario = load_scenario(name)
         except ConfigError:
             print(f"hil view: scenario {name!r} not found: no obstacles drawn", file=sys.stderr)
-    rec = rr.RecordingStream("pc104-hil", recording_id=f"view-{folder.resolve().name}")
-    rec.save(str(out), default_blueprint=blueprint())
-    sc = replay(folder, rec, scenario)
-    rec.flush()
-    rec.disconnect()
-    return sc.poses
+    return record(folder, out, scenario, f"hil view {folder.name}",
+                  f"view-{folder.resolve().name}").poses
 
 
 def main(args: argparse.Namespace) -> int:

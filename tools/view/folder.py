@@ -104,6 +104,16 @@ class CanLogTail:
         return out
 
 
+def _json_lines(tail: TailReader) -> list[dict[str, Any]]:
+    out = []
+    for ln in tail.poll():
+        try:
+            out.append(json.loads(ln))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
 def _relative(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The CAN run's files count ``t_s`` from the rig's start: the view's time key."""
     for r in rows:
@@ -125,26 +135,15 @@ class RunFolder:
         self.can = CanLogTail(path / "bus.log")
 
     def poll(self) -> tuple[list[dict], list[dict], list[dict]]:
-        faults = []
-        for ln in self._faults.poll():
-            try:
-                faults.append(json.loads(ln))
-            except json.JSONDecodeError:
-                continue
-        return _relative(self.telemetry.poll()), _relative(self.truth.poll()), faults
+        """Telemetry, truth and faults."""
+        return (_relative(self.telemetry.poll()), _relative(self.truth.poll()),
+                _json_lines(self._faults))
 
-    def poll_can(self) -> list[tuple[float, str, dict[str, Any]]]:
-        return self.can.poll()
-
-    def poll_vision(self) -> list[dict[str, Any]]:
-        """The stereo frames the rig served ({"t", "points"}, robot frame)."""
-        out = []
-        for ln in self._vision.poll():
-            try:
-                out.append(json.loads(ln))
-            except json.JSONDecodeError:
-                continue
-        return out
+    def poll_all(self) -> tuple[list[dict], list[dict], list[dict],
+                                list[tuple[float, str, dict[str, Any]]], list[dict]]:
+        """``poll``'s three, then the CAN frames and the stereo frames the rig served
+        ({"t", "points"}, robot frame): ``Scene.add``'s arguments, in its order."""
+        return (*self.poll(), self.can.poll(), _json_lines(self._vision))
 
     def scenario_name(self) -> str | None:
         """The scenario the run used: ``scenario.txt`` (written at its start) or its

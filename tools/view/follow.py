@@ -22,7 +22,7 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m tools.view.follow")
     p.add_argument("folder", type=Path)
-    p.add_argument("--mode", choices=MODES, default="save")
+    p.add_argument("--mode", choices=[m for m in MODES if m != "save"], default="live")
     p.add_argument("--name", default="run")
     p.add_argument("--scenario")
     p.add_argument("--telemetry", type=Path)
@@ -44,12 +44,11 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    url = f.viewer.web_url if f.viewer is not None else None
+    url = f.viewer.web_url
     print("ready" + (f" {url}" if url else ""), flush=True)
     f.run(parent)
-    if a.mode == "web" and f.viewer is not None:
+    if a.mode == "web":
         done.wait()
-    if f.viewer is not None and a.mode == "web":
         f.viewer.close()
     return 0
 

@@ -153,18 +153,16 @@ def _listening(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
-def open_recording(folder: Path, mode: str, name: str) -> tuple[Any, Viewer | None]:
-    """A recording stream writing ``folder/recording.rrd``, and streaming to a viewer we
-    start unless ``mode`` is ``save``."""
+def open_recording(folder: Path, mode: str, name: str) -> tuple[Any, Viewer]:
+    """A recording stream writing ``folder/recording.rrd`` and streaming to a viewer we
+    start (``live`` or ``web``; ``save`` never follows a run: ``scene.record``)."""
     rr = require_rerun()
     from tools.view.scene import blueprint
 
     rec = rr.RecordingStream("pc104-hil", recording_id=f"{name}-{folder.name}")
-    viewer = None if mode == "save" else Viewer(web=mode == "web")
-    sinks: list[Any] = [rr.FileSink(str(folder / "recording.rrd"))]
-    if viewer is not None:
-        sinks.append(rr.GrpcSink(viewer.grpc_url))
-    rec.set_sinks(*sinks, default_blueprint=blueprint())
+    viewer = Viewer(web=mode == "web")
+    rec.set_sinks(rr.FileSink(str(folder / "recording.rrd")), rr.GrpcSink(viewer.grpc_url),
+                  default_blueprint=blueprint())
     rec.send_recording_name(name)
     return rec, viewer
 
@@ -187,11 +185,10 @@ class Follower:
 
     def run(self, parent: int) -> None:
         while not self.stop.wait(POLL_S):
-            self.scene.add(*self.source.poll(), self.source.poll_can(),
-                           self.source.poll_vision())
+            self.scene.add(*self.source.poll_all())
             if os.getppid() != parent:  # the run died without telling us
                 break
-        self.scene.add(*self.source.poll(), self.source.poll_can(), self.source.poll_vision())
+        self.scene.add(*self.source.poll_all())
         self.scene.finish()
         self.rec.flush()
         self.rec.disconnect()
@@ -258,9 +255,8 @@ class LiveView:
         return self.folder / "recording.rrd"
 
     def _save(self) -> Path | None:
-        rr = require_rerun()
-        from tools.view.folder import RunFolder
-        from tools.view.scene import Scene, blueprint
+        require_rerun()
+        from tools.view.scene import record
 
         scenario = None
         if self.scenario_source:
@@ -268,15 +264,8 @@ class LiveView:
             scenario = load_scenario(self.scenario_source)
         out = self.folder / "recording.rrd"
         try:
-            rec = rr.RecordingStream("pc104-hil", recording_id=f"{self.name}-{self.folder.name}")
-            rec.save(str(out), default_blueprint=blueprint())
-            rec.send_recording_name(self.name)
-            scene = Scene(rec, scenario)
-            rf = RunFolder(self.folder, self.telemetry)
-            scene.add(*rf.poll(), rf.poll_can(), rf.poll_vision())
-            scene.finish()
-            rec.flush()
-            rec.disconnect()
+            record(self.folder, out, scenario, self.name, f"{self.name}-{self.folder.name}",
+                   self.telemetry)
         except Exception as e:  # noqa: BLE001 - the run's own results are written already
             print(f"hil: the recording failed: {type(e).__name__}: {e}", file=sys.stderr)
             return None
@@ -284,9 +273,9 @@ class LiveView:
 
 
 def _background() -> None:
-    """The follower's scheduling: SCHED_IDLE, it runs only on a core nobody else wants
-    (measured: at nice 10 the boards' and the master's exchange p99 rose by 0.7-2.4 ms on
-    this 2-core machine; docs/architecture.md)."""
+    """The follower's scheduling: SCHED_IDLE, it runs only on a core nobody else wants.
+    (It is not enough on this 2-core machine: the exchange p99 still rose by 0.6-1.8 ms
+    while a viewer watched, against 0.7-2.4 ms at nice 10; docs/architecture.md.)"""
     try:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     except (AttributeError, OSError):

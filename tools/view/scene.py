@@ -373,12 +373,7 @@ class Scene:
             return
         t = self._rel(float(v["t"]))
         pts = [p for p in v["points"] if p[0] or p[1]]  # (0, 0, 0): nothing seen
-        pose = None
-        if self.truth:
-            i = min(bisect.bisect_left(self.truth, (t,)), len(self.truth) - 1)
-            pose = self.truth[i][1:]
-        elif self._last_pose is not None:
-            pose = self._last_pose
+        pose = self._truth_pose(t, clamp=True) or self._last_pose
         self._at(t)
         if not pts or pose is None:
             self._log("world/stereo", self.rr.Clear(recursive=False))
@@ -412,19 +407,24 @@ class Scene:
         else:
             self._log("world/avoidance/heading", rr.Clear(recursive=False))
 
-    def _truth_at(self, t: float) -> tuple[float, float] | None:
-        if not self.truth or t > self.truth[-1][0] or t < self.truth[0][0]:
+    def _truth_pose(self, t: float, clamp: bool = False
+                    ) -> tuple[float, float, float] | None:
+        """The truth's pose (x, y, theta) at ``t``: the first logged at or after it; out of
+        the truth's span None, or (``clamp``) its nearest end."""
+        if not self.truth:
             return None
-        i = bisect.bisect_left(self.truth, (t,))
-        i = min(i, len(self.truth) - 1)
-        return self.truth[i][1], self.truth[i][2]
+        if not clamp and (t > self.truth[-1][0] or t < self.truth[0][0]):
+            return None
+        i = min(bisect.bisect_left(self.truth, (t,)), len(self.truth) - 1)
+        _, x, y, th = self.truth[i]
+        return x, y, th
 
     def _errors(self, final: bool = False) -> None:
         """The position errors of the rows the truth has passed (live, it lags the
         master by up to its 25 ms flush)."""
         if final and self.truth and self._nav_rows:  # the CAN run's truth comes at its end
             for t, x, y in self._nav_rows:
-                p = self._truth_at(t)
+                p = self._truth_pose(t)
                 if p is not None:
                     self._col("series/error/nav_mm", t, 1000 * math.hypot(x - p[0], y - p[1]))
             self._nav_rows = []
@@ -438,7 +438,7 @@ class Scene:
             if t > self.truth[-1][0] and not final:
                 keep.append(r)
                 continue
-            p = self._truth_at(t)
+            p = self._truth_pose(t)
             if p is None:
                 continue
             for key, path in (("odo", "series/error/odometry_mm"), ("ekf", "series/error/ekf_mm")):
@@ -484,14 +484,20 @@ def blueprint() -> Any:
         ), column_shares=[3, 2]), collapse_panels=True)
 
 
-def replay(folder: Path, rec: Any, scenario: Any | None) -> Scene:
-    """A whole run folder into ``rec`` (``hil view``, ``hil run --view save`` at the end
-    of a run it did not watch)."""
+def record(folder: Path, out: Path, scenario: Any | None, name: str, recording_id: str,
+           telemetry: Path | None = None) -> Scene:
+    """A whole run folder into the recording file ``out`` (``hil view``, and ``--view
+    save`` once the run is over)."""
+    import rerun as rr
+
     from tools.view.folder import RunFolder
 
+    rec = rr.RecordingStream("pc104-hil", recording_id=recording_id)
+    rec.save(str(out), default_blueprint=blueprint())
+    rec.send_recording_name(name)
     sc = Scene(rec, scenario)
-    rf = RunFolder(folder)
-    tel, tru, fl = rf.poll()
-    sc.add(tel, tru, fl, rf.poll_can(), rf.poll_vision())
+    sc.add(*RunFolder(folder, telemetry).poll_all())
     sc.finish()
+    rec.flush()
+    rec.disconnect()
     return sc
