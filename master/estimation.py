@@ -14,6 +14,17 @@ in a thousand cycles; a corrupt value that the plausibility gates let through
 fails it.  A measurement gated ``GATE_REOPEN`` cycles in a row (0.5 s) is
 taken all the same: then it is the estimate that went wrong, and a filter that
 refused its sensors for ever would never come back.
+
+R comes from the sensors' specifications (``SensorSpecs``), not from tuning.  The
+compass's heading: its resolution's quantisation plus its stated accuracy.  The
+position sensor's X and Y: its count's quantisation, plus an error that grows with
+the path it has counted since its zero, its scale accuracy and (board II turns the
+body-frame counts into world X and Y with the compass) the compass's accuracy times
+that path.  So R for the position grows with the distance driven: about 0.02 mm at the
+start, 27 mm after a metre.  The filter takes these errors for white, which they are
+not (a scale error and a compass residual are nearly constant over a second); their
+states would not help, being unobservable against an odometry that has its own scale
+and no absolute heading (docs/controllers.md, "R").
 """
 
 # ruff: noqa: N803, N806  (textbook names: x, P, F, Q, R, H)
@@ -27,13 +38,12 @@ from filterpy.kalman import ExtendedKalmanFilter
 from protocols.numeric import wrap_pi
 
 from .kernels import kernels
+from .sensors import SensorSpecs
 
 #: chi-square quantiles at 0.999: 2 degrees of freedom (position), 1 (heading)
 GATE_CHI2_POS = 13.816
 GATE_CHI2_HDG = 10.828
 GATE_REOPEN = 25  # consecutive gated cycles (0.5 s at 20 ms) before a measurement is taken
-
-
 
 
 def f(x: np.ndarray, u: np.ndarray, b: float) -> np.ndarray:
@@ -79,7 +89,7 @@ class PaperEKF(ExtendedKalmanFilter):
     def __init__(self, x0: float, y0: float, th0: float, track_m: float, *,
                  k_wheel: float = 0.02, count_m: float = 0.00145,
                  q: tuple[float, float, float] = (1e-7, 1e-7, 1e-6),
-                 sigma_xy_m: float = 0.005, sigma_theta_rad: float = math.radians(0.5)) -> None:
+                 specs: SensorSpecs | None = None) -> None:
         super().__init__(dim_x=3, dim_z=3, dim_u=2)
         self.b = track_m
         self.x = np.array([x0, y0, th0], dtype=float)
@@ -87,13 +97,29 @@ class PaperEKF(ExtendedKalmanFilter):
         self.Q_sys = np.diag(q)
         self.k_wheel = k_wheel  # wheel increment sd per metre travelled (slip, diameter)
         self.count_var = count_m ** 2 / 12  # encoder quantisation
-        self.R_full = np.diag([sigma_xy_m ** 2, sigma_xy_m ** 2, sigma_theta_rad ** 2])
+        self.specs = specs or SensorSpecs()
+        #: the path the position sensor has counted since its zero or its re-anchoring (m)
+        self.sensor_path_m = 0.0
+        self._anchor_var = 0.0
+        self._r_heading = self.specs.heading_variance()
+        self.R_full = np.diag([0.0, 0.0, self._r_heading])
+        self._set_position_r()
         self._x_pred = self.x.copy()  # f(x, u), for predict_x
-        self._by_rows: dict[tuple[int, ...], tuple] = {}  # H, R, Hx, residual per row set
+        self._by_rows: dict[tuple[int, ...], tuple] = {}  # H, h(x), residual per row set
         self.gated = {"position": 0, "heading": 0, "reopened": 0}
-        self._r_gate = (sigma_xy_m ** 2, sigma_theta_rad ** 2)  # R is diagonal
         self._gated_run = {"position": 0, "heading": 0}
         self._motion, self._joseph = kernels()
+
+    def _set_position_r(self) -> None:
+        r = self.specs.position_variance(self.sensor_path_m, self._anchor_var)
+        self.R_full[0, 0] = self.R_full[1, 1] = self._r_position = r
+
+    def reanchor(self) -> None:
+        """The position sensor's reading is re-anchored on the estimate (after POS_LOST):
+        its error from then on starts from the estimate's, and its path from zero."""
+        self._anchor_var = float(self.P[0, 0] + self.P[1, 1]) / 2
+        self.sensor_path_m = 0.0
+        self._set_position_r()
 
     def gate(self, x_m: float | None, y_m: float | None, theta_rad: float | None
              ) -> tuple[float | None, float | None, float | None]:
@@ -101,7 +127,7 @@ class PaperEKF(ExtendedKalmanFilter):
         ``gated``; call after the prediction, before ``correct``."""
         (p00, p01, p02), (_, p11, _), (_, _, p22) = self.P.tolist()
         x0, x1, x2 = self.x.tolist()
-        rxy, rth = self._r_gate
+        rxy, rth = self._r_position, self._r_heading  # R is diagonal
         if x_m is not None and y_m is not None:
             a, b = x_m - x0, y_m - x1
             s00, s01, s11 = p00 + rxy, p01, p11 + rxy
@@ -138,6 +164,9 @@ class PaperEKF(ExtendedKalmanFilter):
                                                     self.k_wheel, self.count_var, self.Q_sys)
         self.predict()
         self.x[2] = wrap_pi(self.x[2])
+        if dR or dL:  # the position sensor counted this path too: its R grows
+            self.sensor_path_m += abs(dR + dL) / 2
+            self._set_position_r()
 
     def correct(self, x_m: float | None, y_m: float | None, theta_rad: float | None) -> None:
         """Update with whichever measurements are valid (None: skipped, not fed in)."""
@@ -165,12 +194,14 @@ class PaperEKF(ExtendedKalmanFilter):
         measurement valid (H = I) it is one compiled call (``kernels.joseph_identity``).
         Measured with ``correct``: 26 -> 5 us a call with all three measurements, 29 ->
         24 us with two."""
-        _, _, R, residual = model
+        _, _, residual = model
         P = self.P
         if len(rows) == 3:  # H = I, the usual case: one compiled call
+            R = self.R_full
             self.x, self.P, self.S, self.SI, self.K, self.y = self._joseph(self.x, P, z, R)
         else:
             idx = list(rows)
+            R = self.R_full[np.ix_(idx, idx)]
             PHT = P[:, idx]
             self.S = PHT[idx] + R
             self.SI = np.linalg.inv(self.S)
@@ -186,10 +217,10 @@ class PaperEKF(ExtendedKalmanFilter):
         self.P_post = self.P.copy()
 
     def _measurement_model(self, rows: tuple[int, ...]) -> tuple:
-        """H (the rows of I), R, h(x) and the residual for one set of valid measurements;
-        built once per set (three at most matter: all, no heading, no position)."""
+        """H (the rows of I), h(x) and the residual for one set of valid measurements;
+        built once per set (three at most matter: all, no heading, no position).  R is
+        not among them: the position's grows with the path (``R_full``)."""
         H = np.eye(3)[list(rows)]
-        R = self.R_full[np.ix_(rows, rows)]
         heading = rows.index(2) if 2 in rows else None
 
         def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -198,4 +229,4 @@ class PaperEKF(ExtendedKalmanFilter):
                 y[heading] = wrap_pi(y[heading])
             return y
 
-        return (lambda _x: H), (lambda x: H @ x), R, residual
+        return (lambda _x: H), (lambda x: H @ x), residual

@@ -29,7 +29,7 @@ import csv
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import IO, TYPE_CHECKING, Any, NamedTuple
 
 from protocols import board1, board2
@@ -44,6 +44,7 @@ from .avoidance import Avoidance, Obstacle, nearest
 from .controllers import Observation, RobotParams, make_controller
 from .drivers import Board1Driver, Board2Driver, probe
 from .plausibility import Limits
+from .sensors import SensorSpecs
 
 if TYPE_CHECKING:
     from .estimation import Odometry, PaperEKF
@@ -79,6 +80,8 @@ class MasterConfig:
     #: the EKF given board II's position (False: the experiments' negative control, the
     #: compass alone corrects the odometry)
     ekf_uses_position: bool = True
+    #: the sensors' specifications, from which the EKF's R is derived (master.estimation)
+    sensors: SensorSpecs = field(default_factory=SensorSpecs)
     telemetry: IO[str] | list | None = None  # CSV text, or a list to append rows of values to
     log: Callable[[str], None] = field(default=lambda _m: None)
 
@@ -123,6 +126,8 @@ class MasterResult:
     #: periods lost whole, the loop woken more than a period late (a host stall); their
     #: cycles are not run, the schedule skips ahead
     skipped_periods: int = 0
+    #: the sensor specifications the EKF's R was derived from (``SensorSpecs``)
+    sensors: dict[str, float] = field(default_factory=dict)
 
 
 class TelemetryRow(NamedTuple):
@@ -305,6 +310,7 @@ class Master:
             self._pos_lost_seen = False
             assert self.ekf is not None
             ex, ey = float(self.ekf.x[0]), float(self.ekf.x[1])
+            self.ekf.reanchor()
             self._pos_offset = (self._pos_offset[0] + ex - x, self._pos_offset[1] + ey - y)
             self.log(f"COM2: the position sensor is back after POS_LOST; re-anchored on the "
                      f"estimate ({math.hypot(ex - x, ey - y) * 1000:.0f} mm from where its "
@@ -369,7 +375,8 @@ class Master:
         # hil command (the rig, the benches, conform)
         from .estimation import Odometry, PaperEKF
         self.odo = Odometry(x0, y0, theta0, self.cfg.track_m)
-        self.ekf = PaperEKF(x0, y0, theta0, self.cfg.track_m, count_m=self.count_m)
+        self.ekf = PaperEKF(x0, y0, theta0, self.cfg.track_m, count_m=self.count_m,
+                            specs=self.cfg.sensors)
         self.b1.left_counts = self.b1.right_counts = 0
         return theta0
 
@@ -571,7 +578,7 @@ class Master:
                             self._compute_ms, self._cycle_ms, self.stop_sent,
                             max_odometry_step_m=max_step,
                             ekf_gated=dict(self.ekf.gated) if self.ekf is not None else {},
-                            skipped_periods=skipped)
+                            skipped_periods=skipped, sensors=asdict(self.cfg.sensors))
 
     def _pos_cov(self) -> tuple[float, float, float]:
         assert self.ekf is not None

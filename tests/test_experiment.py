@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tools.cli import main as cli_main
@@ -108,6 +109,30 @@ def test_hil_experiment_writes_a_report_with_claim_verdict_and_plots(tmp_path):
     assert [r["collisions"] > 0 for r in results if r["group"].startswith("control")] == [True]
 
 
+def test_table5_json_on_seeds_nobody_tuned_to(tmp_path):
+    """#19's done-when, as a user types it (without the controls, which
+    tests/test_verdicts.py runs): on seeds 9101-9110 the mean odometry X error is of the
+    paper's order (measured 0.85 % against 0.86 %), no sensor is ground truth (the EKF
+    ends 90 mm from the truth), the verdict is one of three and the paper's figures
+    stand beside ours."""
+    p = subprocess.run([sys.executable, "-m", "tools.cli", "experiment", "choomuang-table5",
+                        "--seeds", "10", "--seed", "9101", "--no-controls", "--workers", "2",
+                        "--quiet", "--out", str(tmp_path / "rep"), "--json"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    assert s["runs"] == 30 and s["failed_runs"] == 0
+    assert s["verdict"] in ("supported", "direction only", "not supported")
+    assert s["supported"] is (s["verdict"] == "supported")
+    n = s["numbers"]
+    assert n["paper_odometry_x_pct"] == pytest.approx(0.86, abs=0.005)
+    assert n["paper_ekf_x_pct"] == pytest.approx(0.47, abs=0.005)
+    assert 0.86 / 2 <= n["odometry_x_pct"] <= 0.86 * 2, n
+    assert n["ekf_final_error_m"] >= 0.005 and n["odometry_final_error_m"] >= 0.005, n
+    assert 0 < n["ekf_x_pct"] and n["ratio"] == pytest.approx(n["ekf_x_pct"]
+                                                             / n["odometry_x_pct"])
+
+
 @pytest.mark.parametrize("name", ["choomuang-table5", "it2-vs-t1", "adaptive-line"])
 def test_every_report_states_a_verdict_from_results(name, tmp_path):
     """The report functions on one seed of real results (the slow part is shared with the
@@ -120,6 +145,11 @@ def test_every_report_states_a_verdict_from_results(name, tmp_path):
     assert rep.outcome in ("supported", "direction only", "not supported", "not checked")
     assert rep.verdicts and "Verdict" in rep.markdown
     assert rep.figures and all((tmp_path / f).exists() for f in rep.figures)
+    if name == "adaptive-line":  # numbers in the units their names say (metres, not cm)
+        na = [r for r in results if r["group"] == "line" and r["controller"] == "non-adaptive"]
+        for k in ("max_deviation_after_10s_m", "max_z_after_10s"):
+            assert rep.numbers[f"line.non-adaptive.{k}"] == pytest.approx(
+                np.mean([r[k] for r in na]))
 
 
 def test_no_dask_scheduler_is_a_usage_error_and_leaves_no_empty_folder(tmp_path, capsys,
@@ -143,8 +173,6 @@ def test_telemetry_rows_are_the_csv_columns():
     """The experiments take the master's telemetry as rows of values; they are the CSV
     text's columns, to its six decimals (and the same empty cells)."""
     import io
-
-    import numpy as np
 
     from sim import load_scenario
     from tools.experiments.runner import _telemetry

@@ -20,6 +20,7 @@ from master.avoidance import Avoidance, Obstacle, literal, nearest
 from master.estimation import PaperEKF, f, jacobians
 from master.fuzzy import SPEED_CENTRES, ChoomuangFLC, rule_table, tri
 from master.program import command_from_velocities
+from master.sensors import SensorSpecs
 from protocols.errors import ConfigError
 from protocols.link import Clock
 from protocols.numeric import wrap_pi as wrap
@@ -61,7 +62,6 @@ def test_ekf_is_filterpys_predict_and_update(x, u, z, rows, steps):
     ref = ExtendedKalmanFilter(dim_x=3, dim_z=len(rows))
     ref.x, ref.P = ours.x.copy(), ours.P.copy()
     H = np.eye(3)[list(rows)]
-    R = ours.R_full[np.ix_(rows, rows)]
 
     def residual(a, bb):  # noqa: ANN001, ANN202
         y = a - bb
@@ -81,6 +81,10 @@ def test_ekf_is_filterpys_predict_and_update(x, u, z, rows, steps):
         ref.x[2] = wrap(ref.x[2])
         assert ours.x == pytest.approx(ref.x, abs=1e-12)
         assert ours.P == pytest.approx(ref.P, abs=1e-12)
+        # R from the specifications, the position's grown with the path counted so far
+        path = sum(abs(u[0] * (j + 1) + u[1]) / 2 for j in range(k + 1))
+        r = [ours.specs.position_variance(path)] * 2 + [ours.specs.heading_variance()]
+        R = np.diag(r)[np.ix_(rows, rows)]
         vals = [z[i] if i in rows else None for i in range(3)]
         ours.correct(*vals)
         ref.update(np.array([z[i] for i in rows]), lambda _x: H, lambda xx: H @ xx, R=R,
@@ -90,6 +94,57 @@ def test_ekf_is_filterpys_predict_and_update(x, u, z, rows, steps):
         assert ours.P == pytest.approx(ref.P, abs=1e-12)
         for name in ("S", "K", "y", "x_post", "P_post"):
             assert getattr(ours, name) == pytest.approx(getattr(ref, name), abs=1e-12), name
+
+
+def test_r_is_derived_from_the_sensor_specifications():
+    """The compass: 0.1 deg resolution and 1 deg accuracy give 1.0004 deg.  The position
+    sensor: one 400 cpi count's quantisation at its zero (18 um), then its 2 % scale and
+    the compass's 1 deg (board II's conversion) per metre of path counted: 26.5 mm after
+    a metre, 53 mm after two; after POS_LOST it starts again from the estimate's own."""
+    specs = SensorSpecs()
+    assert math.degrees(math.sqrt(specs.heading_variance())) == pytest.approx(1.0004, abs=1e-4)
+    assert math.sqrt(specs.position_variance(0.0)) == pytest.approx(18.3e-6, rel=1e-2)
+    ekf = PaperEKF(0.0, 0.0, 0.0, 0.208, specs=specs)
+    assert ekf.R_full[2, 2] == specs.heading_variance()
+    for _ in range(100):  # 1 m straight ahead, 10 mm a period
+        ekf.predict_wheels(0.01, 0.01)
+        ekf.correct(float(ekf.x[0]), float(ekf.x[1]), float(ekf.x[2]))
+    assert ekf.sensor_path_m == pytest.approx(1.0)
+    assert math.sqrt(ekf.R_full[0, 0]) == pytest.approx(0.0265, abs=2e-4)
+    assert ekf.R_full[1, 1] == ekf.R_full[0, 0]
+    for _ in range(100):
+        ekf.predict_wheels(-0.01, -0.01)  # backwards counts as path too
+    assert math.sqrt(ekf.R_full[0, 0]) == pytest.approx(0.0530, abs=4e-4)
+    p_xy = float(ekf.P[0, 0] + ekf.P[1, 1]) / 2
+    ekf.reanchor()
+    assert ekf.sensor_path_m == 0.0
+    assert ekf.R_full[0, 0] == pytest.approx(p_xy + specs.position_variance(0.0))
+    # other hardware: other data sheets, other R
+    coarse = PaperEKF(0.0, 0.0, 0.0, 0.208, specs=SensorSpecs(
+        compass_accuracy_deg=2.0, position_counts_per_inch=100, position_scale_accuracy=0.05))
+    assert coarse.R_full[2, 2] > 3.9 * ekf.R_full[2, 2]
+    assert coarse.R_full[0, 0] == pytest.approx(16 * specs.position_variance(0.0))
+
+
+def _gated_headings(specs: SensorSpecs, cycles: int = 3000) -> int:
+    """A standing robot's EKF fed a compass with 0.2 deg of noise over a slow 1 deg
+    residual (the as-built compass of the Table 5 scenarios)."""
+    rng = np.random.default_rng(5)
+    ekf = PaperEKF(0.0, 0.0, 0.0, 0.208, specs=specs)
+    for k in range(cycles):
+        ekf.predict_wheels(0.0, 0.0)
+        th = math.radians(math.sin(k / 500) + rng.normal(0.0, 0.2))
+        ekf.correct(*ekf.gate(0.0, 0.0, th))
+    return ekf.gated["heading"]
+
+
+def test_the_specified_r_keeps_a_good_compass_inside_the_gate():
+    """With R from the compass's specification no reading of a good compass is refused;
+    with R its resolution alone (what a reading of "0.1 deg" as the noise would give) the
+    gate refuses 95 of 3000, ten times and more what a consistent filter's 0.999 gate
+    would (3): R decides what the gate may call an outlier."""
+    assert _gated_headings(SensorSpecs()) == 0
+    assert _gated_headings(SensorSpecs(compass_accuracy_deg=0.0)) > 30
 
 
 def test_ekf_skips_invalid_measurements_and_wraps_heading():

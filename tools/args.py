@@ -45,3 +45,14 @@ def point(text: str) -> tuple[float, float]:
     if not all(abs(v) < float("inf") for v in (x, y)):
         raise argparse.ArgumentTypeError(f"expected finite numbers, got {text!r}")
     return x, y
+
+
+def key_value(text: str) -> tuple[str, float]:
+    """KEY=NUMBER (``--sensor compass_accuracy_deg=1.5``)."""
+    key, eq, value = text.partition("=")
+    try:
+        if not eq or not key:
+            raise ValueError
+        return key.strip(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected KEY=NUMBER, got {text!r}") from None

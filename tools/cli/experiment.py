@@ -76,7 +76,8 @@ def write_report(exp, results: list[dict[str, Any]], out: Path, args_text: str, 
     (out / "results.json").write_text(json.dumps(
         [{k: v for k, v in r.items() if k not in ("trace", "truth")} for r in results],
         indent=1) + "\n")
-    return {"experiment": exp.name, "outcome": rep.outcome, "supported": rep.supported,
+    return {"experiment": exp.name, "verdict": rep.outcome, "supported": rep.supported,
+            "outcome": rep.outcome,  # the name before "verdict", kept for scripts
             "verdicts": [v.as_dict() for v in rep.verdicts],
             "controls": [{"name": c.control.name, "expected": list(c.control.expect),
                           "outcome": c.outcome, "ok": c.ok} for c in ctl],

@@ -9,10 +9,11 @@ from pathlib import Path
 from typing import IO, Any
 
 from master.program import MasterConfig, MasterError, MasterResult
+from master.sensors import SensorSpecs
 from protocols.errors import ConfigError
 from protocols.link import run
 from protocols.link.clock import try_realtime_priority
-from tools.args import nonneg_float, point, positive_int
+from tools.args import key_value, nonneg_float, point, positive_int
 from tools.harness.ports import run_master
 from tools.report import LiveLine
 
@@ -50,8 +51,18 @@ def add_master_arguments(p: argparse.ArgumentParser) -> None:
                    help="deadband compensation, fraction of full duty (default 0.06)")
     p.add_argument("--give-up-s", type=nonneg_float, default=3.0,
                    help="exit when a link stays down this long (default 3 s)")
+    p.add_argument("--sensor", type=key_value, action="append", default=[],
+                   metavar="KEY=VALUE",
+                   help="a sensor specification the EKF's R is derived from, as the data "
+                        "sheet gives it: compass_resolution_deg (0.1), compass_accuracy_deg "
+                        "(1.0), position_counts_per_inch (400), position_scale_accuracy "
+                        "(0.02); repeat for several (docs/controllers.md, 'R')")
     from tools.view.live import add_view_argument
     add_view_argument(p)
+
+
+def sensor_specs(args: argparse.Namespace) -> SensorSpecs:
+    return SensorSpecs().with_values(args.sensor)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -99,6 +110,7 @@ def main(args: argparse.Namespace) -> int:
     if missing:
         raise ConfigError(f"the following arguments are required: {', '.join(missing)}")
     refuse_ir_controller(args.controller)
+    sensors = sensor_specs(args)  # a mistake in --sensor is said before a port opens
     view, folder = None, None
     if args.view:  # it follows the telemetry: next to --telemetry, or in a run folder
         from tools.cli.run import run_folder
@@ -115,7 +127,8 @@ def main(args: argparse.Namespace) -> int:
     cfg = MasterConfig(goal=args.goal, start=args.start, tolerance_m=args.tolerance,
                        time_limit_s=args.time_limit, avoidance=args.avoidance,
                        min_duty=args.min_duty, give_up_s=args.give_up_s, telemetry=tel,
-                       log=line.say, controller=args.controller, baud=args.baud)
+                       log=line.say, controller=args.controller, baud=args.baud,
+                       sensors=sensors)
     try_realtime_priority()
     from master.kernels import defer_compilation  # numba: only for a master that runs
     defer_compilation()
@@ -170,6 +183,7 @@ def result_json(res: MasterResult | None, failure: str | None = None) -> dict[st
             "stale": {"com1": res.com1["stale"], "com2": res.com2["stale"]},
             "implausible": {"com1": res.com1["implausible"], "com2": res.com2["implausible"]},
             "gated": dict(res.ekf_gated),
+            "sensors": dict(res.sensors),
             "max_odometry_step_m": round(res.max_odometry_step_m, 4),
             "com1": res.com1, "com2": res.com2, "stop_sent": res.stop_sent}
 

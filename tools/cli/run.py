@@ -26,6 +26,7 @@ from tools.cli.master import (
     exit_status,
     open_telemetry,
     refuse_ir_controller,
+    sensor_specs,
 )
 from tools.cli.rig import add_rig_arguments, rig_config
 from tools.harness.config import master_config_for
@@ -69,6 +70,7 @@ def main(args: argparse.Namespace) -> int:
         from tools.cli.can import run_main
         return run_main(args)
     refuse_ir_controller(args.controller)
+    sensors = sensor_specs(args)  # a mistake in --sensor is said before a port opens
     cfg_rig = rig_config(args)  # validates scenario, faults (exit 2 before anything starts)
     scenario = cfg_rig.scenario
     if scenario.goal is None:
@@ -119,7 +121,7 @@ def main(args: argparse.Namespace) -> int:
             cfg = master_config_for(scenario, avoidance=args.avoidance, min_duty=args.min_duty,
                                     give_up_s=args.give_up_s, telemetry=tel,
                                     log=progress.log, controller=args.controller,
-                                    baud=args.baud, **limit)
+                                    baud=args.baud, sensors=sensors, **limit)
             try_realtime_priority()
             from master.kernels import defer_compilation
             defer_compilation()
@@ -230,6 +232,7 @@ def summarise(out: Path, scenario: Scenario, res: Any) -> dict[str, Any]:
         "stale": {"com1": res.com1["stale"], "com2": res.com2["stale"]},
         "implausible": {"com1": res.com1["implausible"], "com2": res.com2["implausible"]},
         "gated": dict(res.ekf_gated),
+        "sensors": dict(res.sensors),
         "max_odometry_step_m": round(res.max_odometry_step_m, 4),
         "com1": res.com1,
         "com2": res.com2,

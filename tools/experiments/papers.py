@@ -340,6 +340,12 @@ def table5_report(results: list[dict[str, Any]], out: Path) -> Report:
           *_verdict_lines(verdicts)]
     return Report("\n".join(md) + _failures(results), combined(verdicts), figs,
                   {"odometry_x_pct": mo, "ekf_x_pct": me, "ratio": ratio,
+                   "paper_odometry_x_pct": float(np.mean(paper["fx"])),
+                   "paper_ekf_x_pct": float(np.mean(paper["ex"])),
+                   "paper_ratio": TABLE5_PAPER_RATIO,
+                   "odometry_y_pct": stats(agg["oy"])[0], "ekf_y_pct": stats(agg["ey"])[0],
+                   "odometry_final_error_m": stats([a for a, _ in final])[0],
+                   "ekf_final_error_m": stats([b for _, b in final])[0],
                    "actions_matched": matched, "actions_sampled": total}, verdicts)
 
 
@@ -538,9 +544,9 @@ def adaptive_report(results: list[dict[str, Any]], out: Path) -> Report:
                 continue
             keys = ("max_z_after_10s", "max_deviation_after_10s_m", "late_mean_z",
                     "late_mean_deviation_m")
+            for k in keys:  # in their own units (z, metres); the table shows cm
+                numbers[f"{grp}.{law}.{k}"] = stats([r[k] for r in runs])[0]
             vals = {k: stats([(1 if "_z" in k else 100) * r[k] for r in runs]) for k in keys}
-            for k, v in vals.items():
-                numbers[f"{grp}.{law}.{k}"] = v[0]
             numbers[f"{grp}.{law}.collisions"] = sum(r["collisions"] for r in runs)
             numbers[f"{grp}.{law}.reached"] = sum(r["goal_reached"] for r in runs)
             dev = (" | ".join(fmt(vals[k], 4 if "_z" in k else 2) for k in keys)

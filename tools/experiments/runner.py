@@ -123,6 +123,8 @@ def run_serial(case: Case) -> dict[str, Any]:
         "final_error_ekf_m": lr.final_error("ekf"),
         "missed_periods": res.missed_periods,
         "timeouts": res.com1["timeouts"] + res.com2["timeouts"],
+        "cycles": res.cycles,
+        "ekf_gated": dict(res.ekf_gated),  # the innovation gate's refusals (R's consistency)
         "samples": samples,
         "trace": {"t": (t - t_start)[::d].tolist(), "odo_x": tel["odo_x_m"][::d].tolist(),
                   "odo_y": tel["odo_y_m"][::d].tolist(), "ekf_x": tel["ekf_x_m"][::d].tolist(),
