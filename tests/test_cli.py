@@ -27,6 +27,11 @@ def hil(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     (["bench", "experiment", "--runs", "0"], "not a positive integer"),
     (["master", "--com1", "a"], "required"),
     (["run", "--scenario", "nope"], "unknown scenario"),
+    (["run", "--sensor", "compass_acc=1"], "not a sensor specification; known: "
+                                           "compass_resolution_deg"),
+    (["master", "--com1", "a", "--com2", "b", "--goal", "1,1", "--sensor",
+      "position_counts_per_inch=0"], "position_counts_per_inch=0: must be a finite number > 0"),
+    (["run", "--sensor", "compass_accuracy_deg"], "expected KEY=NUMBER"),
     ([], "required"),
 ])
 def test_usage_errors(args, words):
@@ -119,9 +124,12 @@ def test_run_from_a_folder_of_ones_own_time_limit_and_paths(tmp_path):
         (ROOT / "sim" / "scenarios" / "default.toml").read_text().replace(
             'name = "default"', 'name = "mine"'))
     p = hil_in(tmp_path, "run", "--scenario", "./myscen.toml", "--out", "myrun",
-               "--time-limit", "1", "--json")
+               "--time-limit", "1", "--sensor", "compass_accuracy_deg=1.5", "--json")
     assert p.returncode == 3, p.stderr
     d = json.loads(p.stdout)
+    # the data sheet figures the EKF's R came from, as given
+    assert d["sensors"] == {"compass_resolution_deg": 0.1, "compass_accuracy_deg": 1.5,
+                            "position_counts_per_inch": 400.0, "position_scale_accuracy": 0.02}
     assert d["reason"] == "time limit" and d["scenario"] == "mine" and d["cycles"] > 30
     assert d["run_dir"] == "myrun"
     for name in ("telemetry.csv", "truth.csv", "trajectory.png", "summary.json"):
