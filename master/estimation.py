@@ -24,7 +24,7 @@ that path.  So R for the position grows with the distance driven: about 0.02 mm 
 start, 27 mm after a metre.  The filter takes these errors for white, which they are
 not (a scale error and a compass residual are nearly constant over a second); their
 states would not help, being unobservable against an odometry that has its own scale
-and no absolute heading (docs/controllers.md, "R").
+and no absolute heading (docs/controllers.md, "R from the specifications").
 """
 
 # ruff: noqa: N803, N806  (textbook names: x, P, F, Q, R, H)

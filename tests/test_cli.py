@@ -32,6 +32,7 @@ def hil(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     (["master", "--com1", "a", "--com2", "b", "--goal", "1,1", "--sensor",
       "position_counts_per_inch=0"], "position_counts_per_inch=0: must be a finite number > 0"),
     (["run", "--sensor", "compass_accuracy_deg"], "expected KEY=NUMBER"),
+    (["run", "--can", "--sensor", "compass_accuracy_deg=2"], "the CAN platform has neither"),
     ([], "required"),
 ])
 def test_usage_errors(args, words):

@@ -56,7 +56,8 @@ def add_master_arguments(p: argparse.ArgumentParser) -> None:
                    help="a sensor specification the EKF's R is derived from, as the data "
                         "sheet gives it: compass_resolution_deg (0.1), compass_accuracy_deg "
                         "(1.0), position_counts_per_inch (400), position_scale_accuracy "
-                        "(0.02); repeat for several (docs/controllers.md, 'R')")
+                        "(0.02); repeat for several (docs/controllers.md, 'R from the "
+                        "specifications')")
     from tools.view.live import add_view_argument
     add_view_argument(p)
 

@@ -67,6 +67,9 @@ def main(args: argparse.Namespace) -> int:
     """Exit status: 0 at the goal, 1 on a runtime failure, 2 on a usage error, 3 at the
     time limit (130 when stopped by SIGINT); the summary is printed however it ends."""
     if args.can:
+        if args.sensor:
+            raise ConfigError("--sensor sets the serial robot's compass and position sensor "
+                              "(the EKF's R); the CAN platform has neither")
         from tools.cli.can import run_main
         return run_main(args)
     refuse_ir_controller(args.controller)
