@@ -110,4 +110,5 @@ def test_table5_as_built_is_judged_and_its_controls_go_both_ways():
     assert by["ideal-sensors"].outcome in (SUPPORTED, DIRECTION_ONLY)
     assert by["ideal-sensors"].verdicts[0].figure < 0.5
     (v,) = exp.judge(main_results(results))
-    assert v.outcome == NOT_SUPPORTED and v.figure > 0.85  # 1.00 over 12 seeds
+    # 0.94 over 30 seeds (1.00 with the tuned R of session 7)
+    assert v.outcome == NOT_SUPPORTED and v.figure > 0.85
