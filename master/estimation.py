@@ -33,10 +33,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 
 from protocols.numeric import wrap_pi
 
+from .filterpy_ekf import ExtendedKalmanFilter
 from .kernels import kernels
 from .sensors import SensorSpecs
 

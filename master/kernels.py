@@ -1,34 +1,32 @@
-"""The EKF's prediction and its update for H = I, compiled with numba (plain Python
-where numba is not).
+"""The EKF's prediction and its update for H = I, as two plain functions over floats and
+3x3 arrays, compiled with numba where that pays.
 
 Every control cycle with the position sensor and the compass both valid updates the
 3-state EKF with H = I.  In numpy that is some twenty calls on 3x3 arrays, each
 costing more than its arithmetic; here it is one call.  The arithmetic is filterpy's
 ``ExtendedKalmanFilter.update`` (Joseph form) written out, with S inverted by its
 adjugate; tests/test_master.py checks it against filterpy's own update to 1e-12.
+
+Who compiles: a master that runs in real time (``hil master``, ``hil run``) calls
+``use_plain_kernels()`` and never imports numba.  Importing numba costs 0.35 s on a warm
+host whose calibration loop takes 1.7 s, 0.84-1.5 s where it takes 3.1 s, and 14.6 s there
+with a cold page cache, all in front of the first driving command; compiled, the two calls
+save about 0.08 ms of a 20 ms period (``hil bench tricks``, "numba EKF").  The virtual-time
+experiments, which run thousands of cycles a second in one process, compile them on
+first use (``kernels()``), cached on disk by numba.  Both forms give the same results to
+the bit (tests/test_master.py).
 """
 
 from __future__ import annotations
 
 import math
 import os
-import sys
-import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-try:
-    if os.environ.get("HIL_NO_JIT"):
-        raise ImportError("HIL_NO_JIT is set")
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency; this is the escape hatch
-    def njit(*_args, **_kwargs):  # type: ignore[no-redef]  # noqa: ANN002, ANN003, ANN201
-        return lambda fn: fn
 
-
-@njit(cache=True)
 def motion(x: np.ndarray, dR: float, dL: float, b: float, k_wheel: float,  # noqa: N803
            count_var: float, q_sys: np.ndarray) -> tuple:  # noqa: N803
     """f(x, u), A and B Gamma B^T + Q_sys (Choomuang eqs. 12-16), in the operations of
@@ -58,7 +56,6 @@ def motion(x: np.ndarray, dR: float, dL: float, b: float, k_wheel: float,  # noq
     return xn, A, Q
 
 
-@njit(cache=True)
 def joseph_identity(x: np.ndarray, P: np.ndarray, z: np.ndarray,  # noqa: N803
                     R: np.ndarray) -> tuple:  # noqa: N803
     """x, P, S, S^-1, K and the residual y after measuring z = (x, y, heading) with
@@ -103,85 +100,57 @@ def joseph_identity(x: np.ndarray, P: np.ndarray, z: np.ndarray,  # noqa: N803
     return xn, Pn, S, SI, K, y
 
 
-def warm_up() -> None:
-    """Load both kernels now (numba's cache, or a compilation the first time), with the
-    argument types of the real calls: not in the first control cycle."""
-    eye = np.eye(3)
-    motion(np.zeros(3), 0.0, 0.0, 0.2, 0.02, 1e-6, eye)
-    joseph_identity(np.zeros(3), eye, np.zeros(3), eye)
+_plain = False
+_compiled: tuple[Callable[..., tuple], Callable[..., tuple]] | None = None
 
 
-_defer = False
-_compiling: int | None = None  # the background compiler's pid (-1: could not start one)
-
-
-def defer_compilation() -> None:
-    """For a program that must drive soon after it starts (``hil master``): when the kernels
-    are not in numba's cache yet (a fresh checkout, a new install), ``kernels()`` hands out
-    their plain Python versions (the same results to the bit, tested) and compiles the
-    cache in a background process for the next start, instead of holding the first
-    driving command up by the compilation (1.6-1.75 s here; a cached load is 0.22 s).
+def use_plain_kernels() -> None:
+    """For a program that must drive soon after it starts (``hil master``, ``hil run``):
+    ``kernels()`` hands out the plain functions and numba is never imported.
     Process-wide: set by the command-line layer only."""
-    global _defer
-    _defer = True
+    global _plain
+    _plain = True
+
+
+def _jit_available() -> bool:
+    if os.environ.get("HIL_NO_JIT"):
+        return False
+    try:
+        import numba  # noqa: F401
+    except ImportError:  # pragma: no cover - numba is a dependency; this is the escape hatch
+        return False
+    return True
+
+
+def compiled() -> tuple[Callable[..., tuple], Callable[..., tuple]]:
+    """(motion, joseph_identity) compiled by numba (from its cache after the first time),
+    loaded now with the argument types of the real calls, not in a control cycle; the
+    plain functions where numba is not, or HIL_NO_JIT is set."""
+    global _compiled
+    if _compiled is None:
+        if not _jit_available():
+            _compiled = (motion, joseph_identity)
+        else:
+            from numba import njit
+            pair = (njit(cache=True)(motion), njit(cache=True)(joseph_identity))
+            eye = np.eye(3)
+            pair[0](np.zeros(3), 0.0, 0.0, 0.2, 0.02, 1e-6, eye)
+            pair[1](np.zeros(3), eye, np.zeros(3), eye)
+            _compiled = pair
+    return _compiled
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) both kernels now."""
+    compiled()
 
 
 def kernels() -> tuple[Callable[..., tuple], Callable[..., tuple]]:
-    """(motion, joseph_identity), compiled and loaded now, or (deferred, not cached yet)
-    their Python versions."""
-    if not hasattr(motion, "py_func"):  # HIL_NO_JIT, or no numba: plain functions already
+    """(motion, joseph_identity): plain after ``use_plain_kernels()``, else compiled."""
+    if _plain:
         return motion, joseph_identity
-    if _defer and not all(_cached(k) for k in (motion, joseph_identity)):
-        _compile_elsewhere()
-        return motion.py_func, joseph_identity.py_func  # type: ignore[attr-defined]
-    warm_up()
-    return motion, joseph_identity
+    return compiled()
 
 
-def _cached(kernel: Any) -> bool:
-    """numba's cache index for ``kernel`` exists (numba's own locator chose where: beside
-    the source, or the user's cache folder where the package folder is read-only)."""
-    try:
-        return os.path.exists(kernel._cache._cache_file._index_path)
-    except AttributeError:  # numba's private layout changed: load (or compile) now
-        return True
-
-
-def _compile_elsewhere() -> None:
-    """Spawn ``python -c 'warm_up()'`` off real-time priority before it runs a single
-    instruction (``posix_spawn``'s ``scheduler``: SCHED_OTHER; it refuses SCHED_IDLE), and
-    at SCHED_IDLE from its first line: it runs only when nothing else wants the CPU.  A
-    child forked from a SCHED_FIFO master inherits SCHED_FIFO, which ``os.nice`` does not
-    change: the compilation then ran at real-time priority for 2 s and split the rig's
-    replies on the wire (a tap test failed 6 runs of 6 on a fresh checkout)."""
-    global _compiling
-    if _compiling is not None:
-        return
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
-    devnull = os.open(os.devnull, os.O_RDWR)
-    try:
-        _compiling = os.posix_spawn(
-            sys.executable, [sys.executable, "-c", "import os; os.sched_setscheduler(0, "
-                             "os.SCHED_IDLE, os.sched_param(0)); import master.kernels as k; "
-                             "k.warm_up()"],
-            {**os.environ, "PYTHONPATH": path},
-            file_actions=[(os.POSIX_SPAWN_DUP2, devnull, fd) for fd in (0, 1, 2)],
-            setsid=True, scheduler=(os.SCHED_OTHER, os.sched_param(0)))
-    except OSError:  # cannot spawn: the next start compiles, in the foreground
-        _compiling = -1
-    finally:
-        os.close(devnull)
-
-
-def wait_for_compilation(timeout_s: float) -> bool:
-    """Wait for the background compilation, if one was started; True when it is done."""
-    if _compiling is None or _compiling < 0:
-        return True
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        pid, _ = os.waitpid(_compiling, os.WNOHANG)
-        if pid:
-            return True
-        time.sleep(0.05)
-    return False
+def is_compiled(kernel: Any) -> bool:
+    return hasattr(kernel, "py_func")

@@ -25,6 +25,7 @@ it is closed.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import csv
 import math
 import time
@@ -380,6 +381,27 @@ class Master:
         self.b1.left_counts = self.b1.right_counts = 0
         return theta0
 
+    async def _started(self) -> bool:
+        """``startup()``, unless a stop is requested first (Ctrl-C during the probes, which
+        take 20 tries a step against a dead board): then the start-up is cancelled where it
+        stands and False returned; ``run`` sends the stop frame."""
+        if self.stop_requested.is_set():
+            return False
+        start = asyncio.ensure_future(self.startup())
+        stop = asyncio.ensure_future(self.stop_requested.wait())
+        try:
+            await asyncio.wait((start, stop), return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for t in (start, stop):
+                if not t.done():
+                    t.cancel()
+        if start.done() and not start.cancelled():
+            start.result()  # its MasterError or LinkError, if it failed
+            return True
+        with contextlib.suppress(asyncio.CancelledError):
+            await start
+        return False
+
     async def run(self) -> MasterResult:
         if self._writer is not None:
             self._writer.writerow(TELEMETRY_COLUMNS)
@@ -387,8 +409,10 @@ class Master:
             self._rows.append(list(TELEMETRY_COLUMNS))
         t_start = self._t_start = self.clock.now()
         try:
-            await self.startup()
-            result = await self._loop()
+            if await self._started():
+                result = await self._loop()
+            else:  # SIGINT or SIGTERM during the start-up: a stop frame, and out
+                result = self._result(False, "stopped")
         except LinkError as e:
             await self.send_stop()
             name = "COM1" if e.port == self.b1.tr.name else "COM2"
@@ -577,7 +601,8 @@ class Master:
                             self.clock.now(), self.b1.stats.as_dict(), self.b2.stats.as_dict(),
                             self._compute_ms, self._cycle_ms, self.stop_sent,
                             max_odometry_step_m=max_step,
-                            ekf_gated=dict(self.ekf.gated) if self.ekf is not None else {},
+                            ekf_gated=dict(self.ekf.gated if self.ekf is not None else
+                                           {"position": 0, "heading": 0, "reopened": 0}),
                             skipped_periods=skipped, sensors=asdict(self.cfg.sensors))
 
     def _pos_cov(self) -> tuple[float, float, float]:

@@ -55,3 +55,27 @@ class HilProcess:
 class RigProcess(HilProcess):
     def __init__(self, *args: str) -> None:
         super().__init__("rig", "--scenario", "default", *args)
+
+
+def wait_for_rows(path: Path, rows: int, bound_s: float, proc: subprocess.Popen | None = None,
+                  what: str = "") -> None:
+    """Wait for the event, not for a time: ``path`` (a telemetry CSV the process writes row
+    by row) has ``rows`` rows after its header.  Fails with what the process said when it
+    ends first, or after ``bound_s``."""
+    import time
+
+    end = time.monotonic() + bound_s
+    while True:
+        try:
+            n = max(0, len(path.read_text().splitlines()) - 1)
+        except FileNotFoundError:
+            n = 0
+        if n >= rows:
+            return
+        if proc is not None and proc.poll() is not None:
+            err = proc.stderr.read() if proc.stderr else ""
+            raise AssertionError(f"the process ended ({proc.returncode}) before "
+                                 f"{what or path.name}: {err}")
+        if time.monotonic() > end:
+            raise AssertionError(f"no {what or f'{rows} rows in {path}'} within {bound_s:g} s")
+        time.sleep(0.02)

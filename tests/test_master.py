@@ -27,7 +27,7 @@ from protocols.numeric import wrap_pi as wrap
 from sim import load_scenario
 from tools.harness.closedloop import run_virtual
 
-from .rigproc import ROOT, RigProcess
+from .rigproc import ROOT, RigProcess, wait_for_rows
 
 
 # -- pure parts ---------------------------------------------------------------------------
@@ -326,11 +326,10 @@ def test_killing_the_rig_mid_run_is_reported(tmp_path):
     with RigProcess() as rig:
         master = subprocess.Popen(
             [sys.executable, "-m", "tools.cli", "master", "--com1", rig.info["com1"], "--com2",
-             rig.info["com2"], "--goal", "3,1"], cwd=ROOT, stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE, text=True)
+             rig.info["com2"], "--goal", "3,1", "--telemetry", str(tmp_path / "t.csv")],
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
-            import time
-            time.sleep(2.0)
+            wait_for_rows(tmp_path / "t.csv", 25, 60.0, master, "half a second of driving")
             os.kill(rig.proc.pid, signal.SIGKILL)
             rig.proc.wait(5)
             _, err = master.communicate(timeout=15)
@@ -343,6 +342,19 @@ def test_killing_the_rig_mid_run_is_reported(tmp_path):
     assert "Traceback" not in err
 
 
+async def wait_for_event(cond, bound_s: float, what: str, proc=None) -> None:  # noqa: ANN001
+    """Poll ``cond`` every 20 ms until it holds; fail after ``bound_s`` with what the
+    process said, or as soon as it ends."""
+    end = asyncio.get_running_loop().time() + bound_s
+    while not cond():
+        if proc is not None and proc.returncode is not None:
+            err = (await proc.stderr.read()).decode(errors="replace") if proc.stderr else ""
+            raise AssertionError(f"the process ended ({proc.returncode}) before {what}: {err}")
+        if asyncio.get_running_loop().time() > end:
+            raise AssertionError(f"no {what} within {bound_s:g} s")
+        await asyncio.sleep(0.02)
+
+
 @pytest.mark.realtime
 async def test_ctrl_c_puts_a_stop_frame_on_the_wire():
     rig = Rig(RigConfig(load_scenario("default")))
@@ -352,9 +364,11 @@ async def test_ctrl_c_puts_a_stop_frame_on_the_wire():
             sys.executable, "-m", "tools.cli", "master", "--com1", rig.paths["com1"], "--com2",
             rig.paths["com2"], "--goal", "3,1", cwd=ROOT, stderr=asyncio.subprocess.PIPE,
             stdout=asyncio.subprocess.PIPE)
-        await asyncio.sleep(2.5)
-        moving = rig.board1.last_command
-        assert moving is not None and moving.pwm1 > 0  # driving toward the goal
+        # the event, not a fixed time: the first driving command on the wire (a slow, cold
+        # host takes seconds to start a Python program)
+        await wait_for_event(lambda: (rig.board1.last_command is not None
+                                      and rig.board1.last_command.pwm1 > 0), 30.0,
+                             "a driving command from the master", proc)
         t_sig = Clock.now()
         proc.send_signal(signal.SIGINT)
         await asyncio.wait_for(proc.wait(), 10)

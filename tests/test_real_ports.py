@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from protocols.uart import resample
 from tools.harness.rigproc import RigChild
 
-from .rigproc import ROOT
+from .rigproc import ROOT, wait_for_rows
 
 
 @given(st.binary(max_size=40), st.sampled_from([1200, 9600, 19200, 115200]))
@@ -68,15 +68,15 @@ def test_the_rig_honours_the_baud_rate_the_client_set_and_says_so():
 
 
 @pytest.mark.realtime
-def test_a_second_master_on_held_ports_exits_2_naming_the_holder():
+def test_a_second_master_on_held_ports_exits_2_naming_the_holder(tmp_path):
     with RigChild("--no-vision") as rig:
         cmd = [sys.executable, "-m", "tools.cli", "master", "--com1", rig.info["com1"],
                "--com2", rig.info["com2"], "--goal", "3,1"]
-        first = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.PIPE, text=True)
+        first = subprocess.Popen([*cmd, "--telemetry", str(tmp_path / "t.csv")], cwd=ROOT,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:
-            time.sleep(2.5)  # it has opened both ports
-            assert first.poll() is None, first.stderr.read() if first.stderr else ""
+            # its first cycle: both ports are open (and held) by then
+            wait_for_rows(tmp_path / "t.csv", 1, 60.0, first, "the first master's first cycle")
             second = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
                                     timeout=60)
         finally:

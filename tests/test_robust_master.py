@@ -281,33 +281,50 @@ def test_fault_soak_five_percent():
                for r in started) > 0
 
 
-# -- start-up time: no compilation in front of the first driving command -------------------------
-def test_deferred_kernels_run_as_python_until_a_background_process_has_cached_them(tmp_path):
-    """``hil master`` on a fresh checkout: with numba's cache empty (a fresh
-    NUMBA_CACHE_DIR here), the EKF gets the kernels' Python versions at once and a
-    background process compiles the cache; the next start loads the compiled ones."""
-    import os
+# -- start-up time: nothing heavy in front of the first driving command ------------------------
+def test_the_real_time_masters_start_path_imports_neither_scipy_stats_nor_numba(tmp_path):
+    """``hil master`` opens its ports, probes, zeroes, builds its EKF (filterpy's class) and
+    runs a cycle of its kernels without importing scipy.stats or numba: on a slow host
+    they cost seconds before the first driving command (master/filterpy_ekf.py,
+    master/kernels.py)."""
     import subprocess
     import sys
 
-    from .rigproc import ROOT
+    from protocols.link.spawn import child_env
 
-    code = ("import time, master.kernels as k; k.defer_compilation(); "
-            "t = time.perf_counter(); m, j = k.kernels(); dt = time.perf_counter() - t; "
-            "print(hasattr(m, 'py_func'), round(dt, 3)); "
-            "assert k.wait_for_compilation(120)")
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "PYTHONPATH": str(ROOT)}
-    env.pop("HIL_NO_JIT", None)
+    code = ("import sys, numpy as np; import tools.cli.master; "
+            "import master.kernels as k; k.use_plain_kernels(); "
+            "from master.estimation import PaperEKF; e = PaperEKF(0, 0, 0, 0.3); "
+            "e.predict_wheels(0.01, 0.012); e.correct(0.01, 0.0, 0.01); "
+            "from master.program import Master; "
+            "print(sorted(m for m in ('scipy.stats', 'numba', 'filterpy', 'filterpy.kalman', "
+            "'matplotlib', 'sim', 'firmware_emu') if m in sys.modules))")
+    p = subprocess.run([sys.executable, "-c", code], env=child_env(), capture_output=True,
+                       text=True, timeout=120, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "[]", p.stdout
 
-    def start() -> tuple[bool, float]:
-        p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                           text=True, timeout=180, cwd=tmp_path)
-        assert p.returncode == 0, p.stderr
-        compiled, dt = p.stdout.split()
-        return compiled == "True", float(dt)
 
-    compiled, dt = start()
-    assert not compiled and dt < 0.1  # the Python versions, no compilation
-    assert list(tmp_path.rglob("*.nbi"))  # the background process filled the cache
-    compiled, _ = start()
-    assert compiled
+def test_filterpys_class_loaded_late_computes_what_filterpys_own_does():
+    """The EKF class master.filterpy_ekf hands out is filterpy's, from filterpy's own file,
+    and predicts and updates as the class that ``filterpy.kalman`` exports."""
+    import numpy as np
+    from filterpy.kalman import ExtendedKalmanFilter as Real
+
+    from master.filterpy_ekf import _load
+
+    late = _load()
+    assert late.__init__.__code__.co_filename == Real.__init__.__code__.co_filename
+    runs = []
+    for cls in (late, Real):
+        k = cls(dim_x=3, dim_z=3, dim_u=0)
+        k.x = np.array([0.1, -0.2, 0.3])
+        k.F = np.array([[1.0, 0.0, 0.01], [0.0, 1.0, 0.02], [0.0, 0.0, 1.0]])
+        k.Q = np.eye(3) * 1e-4
+        k.R = np.eye(3) * 1e-2
+        for z in ([0.11, -0.19, 0.31], [0.12, -0.18, 0.29]):
+            k.predict()
+            k.update(np.array(z), lambda x: np.eye(3), lambda x: x)
+        runs.append((k.x.copy(), k.P.copy(), k.log_likelihood))
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+    assert runs[0][2] == runs[1][2]

@@ -507,8 +507,9 @@ def test_the_kernels_are_loaded_before_the_first_segment_and_once(engine):
     assert loaded == {"steps": 1, "ray_hits": 1, "stereo_points": 1}
     run_virtual(load_scenario("default").replace(**{"scenario.duration_s": 1.0}), seed=3)
     assert {n: len(getattr(kernel, n).signatures) for n in loaded} == loaded
-    assert len(master_kernels.motion.signatures) == 1
-    assert len(master_kernels.joseph_identity.signatures) == 1
+    motion, joseph = master_kernels.compiled()
+    assert len(motion.signatures) == 1
+    assert len(joseph.signatures) == 1
 
 
 def _raycast_numpy(world, ox, oy, angles, max_range):  # noqa: ANN001, ANN202

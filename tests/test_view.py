@@ -185,7 +185,7 @@ def test_the_web_viewer_draws_the_run_in_headless_chromium(viewed_run, tmp_path)
 def test_the_can_run_is_drawn_from_its_frames(tmp_path):
     """hil run --can --view save: NAV_POSE frames as the estimate (one pose each),
     DRIVE_CMD as the commands, the sonars as rays, the error against the truth."""
-    from tools.view.folder import CanLogTail
+    from tools.harness.runfolder import CanLogTail
 
     out = tmp_path / "can"
     p = subprocess.run([sys.executable, "-m", "tools.cli", "run", "--can", "--view", "save",

@@ -1,1 +1,24 @@
-"""Speed and timing measurements: ``hil bench NAME`` (targets live here, not in the tests)."""
+"""Speed and timing measurements: ``hil bench NAME`` (targets live here, not in the tests).
+
+Every bench's ``--json`` object carries ``host`` (``tools.bench.host``): the machine, and the
+time of one fixed pure-Python loop, so that figures from two machines can be compared.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from tools.report import emit_json
+
+from .host import host_info, host_line
+
+
+def emit_bench(out: dict[str, Any], sched_fifo: bool | None = None) -> None:
+    """One bench's JSON object, with the host it ran on."""
+    emit_json({**out, "host": host_info(sched_fifo)})
+
+
+def host_note(sched_fifo: bool | None = None) -> None:
+    """The host line above a bench's table (stderr: the table stays clean)."""
+    print(host_line(host_info(sched_fifo)), file=sys.stderr)

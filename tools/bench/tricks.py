@@ -89,7 +89,7 @@ def _off(trick: str) -> contextlib.AbstractContextManager[None]:
     if trick == "ekf-jit":
         import master.estimation as est
         import master.kernels as k
-        return _patched(est, "kernels", lambda: (k.motion.py_func, k.joseph_identity.py_func))
+        return _patched(est, "kernels", lambda: (k.motion, k.joseph_identity))
     if trick == "scalar-engine":
         import firmware_emu.rig as rig
         from sim import Simulator as sim_cls  # the class the rig's name "Simulator" holds

@@ -15,9 +15,15 @@ from collections.abc import Sequence
 from protocols.errors import ConfigError, HilError, LinkError, PortBusy
 from tools.args import nonneg_float, point, positive_int, probability  # noqa: F401 - re-exported
 
-SUBCOMMANDS = ["tools.cli.bench", "tools.cli.rig", "tools.cli.master", "tools.cli.run",
-               "tools.cli.conform", "tools.cli.experiment", "tools.cli.tap",
-               "tools.cli.replay", "tools.cli.ports", "tools.cli.view"]
+#: subcommand -> the module that adds its parser.  Only the named command's module is
+#: imported (``hil master`` does not pay for the rig, the simulator or the experiments);
+#: ``hil --help`` and a name that is none of these import them all.
+COMMANDS = {"bench": "tools.cli.bench", "rig": "tools.cli.rig", "master": "tools.cli.master",
+            "run": "tools.cli.run", "conform": "tools.cli.conform",
+            "experiment": "tools.cli.experiment", "tap": "tools.cli.tap",
+            "replay": "tools.cli.replay", "ports": "tools.cli.ports", "view": "tools.cli.view",
+            "export": "tools.cli.view"}
+SUBCOMMANDS = list(dict.fromkeys(COMMANDS.values()))
 
 
 class UsageError(Exception):
@@ -31,14 +37,24 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: error: {message}")
 
 
-def build_parser() -> Parser:
+def _command(argv: Sequence[str]) -> str | None:
+    """The subcommand's name: the first word that is not an option."""
+    for a in argv:
+        if not a.startswith("-"):
+            return a
+    return None
+
+
+def build_parser(argv: Sequence[str] | None = None) -> Parser:
     p = Parser(prog="hil", description="pc104-hil: hardware-in-the-loop rig for the PC104 robot")
     p.add_argument("--debug", action="store_true",
                    help="show tracebacks instead of one-line errors")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
-    for name in SUBCOMMANDS:
-        importlib.import_module(name).add_parser(sub)
+    name = _command(argv or ())
+    modules = [COMMANDS[name]] if name in COMMANDS else SUBCOMMANDS
+    for module in modules:
+        importlib.import_module(module).add_parser(sub)
     return p
 
 
@@ -46,10 +62,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser(argv).parse_args(argv)
     except UsageError as e:
         print(e, file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C while the command's modules load: nothing ran yet
+        return 130
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:

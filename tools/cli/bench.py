@@ -14,6 +14,7 @@ BENCHES = {
     "fuzzy": "tools.bench.fuzzy",
     "experiment": "tools.bench.experiment",
     "tricks": "tools.bench.tricks",
+    "start": "tools.bench.start",
 }
 
 

@@ -157,8 +157,8 @@ def run_main(args: argparse.Namespace) -> int:
     if view_mode:
         from tools.view.live import check_mode
         check_mode(view_mode)
-    from tools.cli.run import run_folder
-    out = run_folder(args.out, f"can-{scenario.name}")
+    from tools.harness.runfolder import new_run_folder
+    out = new_run_folder(args.out, f"can-{scenario.name}")
     (out / "scenario.txt").write_text(str(Path(scenario.source).resolve()) + "\n")
     g = scenario.data["goal"]
     limit = args.time_limit or scenario.data["scenario"]["duration_s"]

@@ -101,8 +101,8 @@ def main(args: argparse.Namespace) -> int:
     n_seeds = args.seeds or exp.default_seeds
     seeds = list(range(args.seed, args.seed + n_seeds))
     cases = exp.all_cases(seeds, args.real_time, controls=not args.no_controls)
-    from tools.cli.run import run_folder
-    out = run_folder(args.out, f"experiment-{exp.name}")
+    from tools.harness.runfolder import new_run_folder
+    out = new_run_folder(args.out, f"experiment-{exp.name}")
     where = f"Dask at {args.dask}" if args.dask else f"{args.workers} worker(s)"
     if not args.quiet:
         print(f"hil experiment: {exp.name}: {len(cases)} runs ({len(seeds)} seeds), "

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import IO, Any
@@ -114,10 +115,11 @@ def main(args: argparse.Namespace) -> int:
     sensors = sensor_specs(args)  # a mistake in --sensor is said before a port opens
     view, folder = None, None
     if args.view:  # it follows the telemetry: next to --telemetry, or in a run folder
-        from tools.cli.run import run_folder
+        from tools.harness.runfolder import new_run_folder
         from tools.view.live import view_folder
         folder, args.telemetry = view_folder(args.view, args.telemetry,
-                                             lambda: run_folder(None, "master"), "telemetry.csv")
+                                             lambda: new_run_folder(None, "master"),
+                                             "telemetry.csv")
     tel = open_telemetry(args.telemetry, line_buffered=bool(args.view))
     line = LiveLine("hil master", lambda: "", enabled=False if args.quiet else None)
     if args.view and folder is not None:
@@ -131,8 +133,8 @@ def main(args: argparse.Namespace) -> int:
                        log=line.say, controller=args.controller, baud=args.baud,
                        sensors=sensors)
     try_realtime_priority()
-    from master.kernels import defer_compilation  # numba: only for a master that runs
-    defer_compilation()
+    from master.kernels import use_plain_kernels  # numba stays unimported
+    use_plain_kernels()
     try:
         res: MasterResult | None = run(lambda: run_master(
             cfg, args.com1, args.com2, args.vision, args.baud, args.pcap,
@@ -150,8 +152,10 @@ def main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result_json(res, failure)))
     elif res is not None and failure is None:
+        where = (f"({res.ekf[0]:.3f}, {res.ekf[1]:.3f}) m" if math.isfinite(res.ekf[0])
+                 else "not started")
         print(f"{res.reason} after {res.time_s:.1f} s ({res.cycles} cycles); EKF "
-              f"({res.ekf[0]:.3f}, {res.ekf[1]:.3f}) m; COM1 {res.com1['frames']} frames, "
+              f"{where}; COM1 {res.com1['frames']} frames, "
               f"{res.com1['timeouts']} timeouts, {res.com1['implausible']} implausible; COM2 "
               f"{res.com2['frames']} frames, {res.com2['timeouts']} timeouts, "
               f"{res.com2['implausible']} implausible, {res.com2['stale']} stale")
@@ -175,12 +179,15 @@ def result_json(res: MasterResult | None, failure: str | None = None) -> dict[st
     if res is None:
         return {"goal_reached": False, "reason": f"error: {failure}", "cycles": 0,
                 "stop_sent": False}
+    def r4(v: float) -> float | None:  # NaN (the EKF never started) is not JSON
+        return round(float(v), 4) if math.isfinite(v) else None
+
     return {"goal_reached": res.goal_reached,
             "reason": f"error: {failure}" if failure else res.reason, "cycles": res.cycles,
             "time_s": round(res.time_s, 3), "missed_periods": res.missed_periods,
             "skipped_periods": res.skipped_periods,
-            "ekf": [round(v, 4) for v in res.ekf],
-            "odometry": [round(float(v), 4) for v in res.odometry],
+            "ekf": [r4(v) for v in res.ekf],
+            "odometry": [r4(v) for v in res.odometry],
             "stale": {"com1": res.com1["stale"], "com2": res.com2["stale"]},
             "implausible": {"com1": res.com1["implausible"], "com2": res.com2["implausible"]},
             "gated": dict(res.ekf_gated),

@@ -84,6 +84,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "RFC 2217 servers (rfc2217://HOST:PORT), bound to --bind")
     # negative controls for the conformance suite: rigs that break the contract on purpose
     p.add_argument("--no-watchdog", action="store_true", help=argparse.SUPPRESS)
+    # a rig started by another hil command: stop when its standard input ends (the parent
+    # is gone), as the parent's stop would
+    p.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--no-pacing", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--accept-bad-checksum", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--duration", type=nonneg_float, default=0.0,
@@ -131,9 +134,9 @@ def main(args: argparse.Namespace) -> int:
         check_links_dir(args.links)
     folder = None
     if args.view:  # it follows the truth and the fault log: next to --truth, or a folder
-        from tools.cli.run import run_folder
+        from tools.harness.runfolder import new_run_folder
         from tools.view.live import view_folder
-        folder, args.truth = view_folder(args.view, args.truth, lambda: run_folder(None, "rig"),
+        folder, args.truth = view_folder(args.view, args.truth, lambda: new_run_folder(None, "rig"),
                                          "truth.csv")
         if not args.fault_log:
             args.fault_log = str(folder / "faults.jsonl")
@@ -170,14 +173,27 @@ def main(args: argparse.Namespace) -> int:
     try_realtime_priority()
     rfc = (args.bind, args.rfc2217) if args.rfc2217 is not None else None
     try:
-        return run(lambda: serve(cfg, args.links, args.duration, rfc))
+        return run(lambda: serve(cfg, args.links, args.duration, rfc,
+                                 exit_with_parent=args.exit_with_parent))
     finally:
         if view is not None:
             view.stop()
 
 
+def _on_parent_gone(stop: asyncio.Event) -> None:
+    """Standard input readable: the parent wrote nothing, so it is its end (EOF)."""
+    try:
+        data = os.read(0, 4096)
+    except OSError:
+        data = b""
+    if not data:
+        asyncio.get_running_loop().remove_reader(0)
+        stop.set()
+
+
 async def serve(cfg: RigConfig, links: str | None, duration: float,
-                rfc2217: tuple[str, int] | None = None) -> int:
+                rfc2217: tuple[str, int] | None = None, exit_with_parent: bool = False
+                ) -> int:
     rig = Rig(cfg)
     await rig.start()
     gc.collect()
@@ -188,6 +204,8 @@ async def serve(cfg: RigConfig, links: str | None, duration: float,
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
+    if exit_with_parent:
+        loop.add_reader(0, _on_parent_gone, stop)
     try:
         made = make_links(links, {n: rig.paths.get(n) for n in ("com1", "com2", "vision")})
         ready: dict[str, Any] = {"com1": rig.paths["com1"], "com2": rig.paths["com2"],

@@ -5,17 +5,16 @@ trajectory.png, summary.json)."""
 from __future__ import annotations
 
 import argparse
-import csv
+import contextlib
 import json
-import math
+import signal
 import sys
-import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from master.program import MasterError
 from protocols.errors import ConfigError
-from protocols.icd import PERIOD_S
 from protocols.link import run as run_loop
 from protocols.link.clock import try_realtime_priority
 from sim import Scenario
@@ -30,9 +29,10 @@ from tools.cli.master import (
 )
 from tools.cli.rig import add_rig_arguments, rig_config
 from tools.harness.config import master_config_for
-from tools.harness.ports import run_master
+from tools.harness.ports import run_master, stop_frame
 from tools.harness.rigproc import RigChild, RigError
-from tools.report import LiveLine, quantile
+from tools.harness.runfolder import Tracks, new_run_folder, summarise, summary_text
+from tools.report import LiveLine
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -49,18 +49,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--non-adaptive", action="store_true",
                    help="with --can: the nominal line-tracking law instead of the adaptive one")
     p.set_defaults(func=main)
-
-
-def run_folder(given: str | None, name: str) -> Path:
-    """--out DIR (relative to where the user stands), or ./runs/<time>-<name>; created, or
-    a usage error.  Never inside the installed package."""
-    out = Path(given) if given else \
-        Path.cwd() / "runs" / (time.strftime("%Y%m%d-%H%M%S") + f"-{name}")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ConfigError(f"--out {out}: {e.strerror}") from None
-    return out
 
 
 def main(args: argparse.Namespace) -> int:
@@ -81,7 +69,7 @@ def main(args: argparse.Namespace) -> int:
     if args.view:
         from tools.view.live import check_mode
         check_mode(args.view)  # the extra installed, a display for the native viewer
-    out = run_folder(args.out, scenario.name)
+    out = new_run_folder(args.out, scenario.name)
     # for hil view of this folder later: the scenario that drew its world
     (out / "scenario.txt").write_text(str(Path(scenario.source).resolve()) + "\n")
     tel_path = out / "telemetry.csv"
@@ -105,10 +93,16 @@ def main(args: argparse.Namespace) -> int:
     rig_args += ["--fault-log", str(Path(args.fault_log or out / "faults.jsonl").resolve())]
     res: Any = None
     failure: str | None = None
+    stopped = early_stop = False
     view = None
+    # the rig runs in a session of its own: a Ctrl-C typed into the terminal reaches this
+    # process (the master, which sends its stop frame) and not the boards, which the rig
+    # serves until the master is done (tools.harness.rigproc)
     rig = RigChild(*rig_args)
     try:
-        with rig:
+        rig.spawn()
+        try:
+            rig.wait_ready()
             if args.view:
                 from tools.view.live import LiveView
                 view = LiveView(out, args.view, str(Path(scenario.source).resolve()),
@@ -126,39 +120,53 @@ def main(args: argparse.Namespace) -> int:
                                     log=progress.log, controller=args.controller,
                                     baud=args.baud, sensors=sensors, **limit)
             try_realtime_priority()
-            from master.kernels import defer_compilation
-            defer_compilation()
+            from master.kernels import use_plain_kernels
+            use_plain_kernels()
             info = rig.info
             res = run_loop(lambda: run_master(cfg, info["com1"], info["com2"], info["vision"],
                                               args.baud, args.pcap,
                                               watch=line.watch if line.enabled else None))
+        except KeyboardInterrupt:  # before the master took SIGINT over (its start-up)
+            stopped = True
+            with deferred_sigint():
+                early_stop = _stop_after_interrupt(rig, args.baud)
+        finally:
+            rig.stop()
     except MasterError as e:
         res, failure = e.result, str(e)
     except RigError as e:
         failure = str(e)
     finally:
         tel.close()  # type: ignore[union-attr]
-    if res is not None:
-        summary = summarise(out, scenario, res)
-        if failure is not None:
-            summary["reason"] = f"error: {failure}"
-    else:
-        summary = {"scenario": scenario.name, "goal_reached": False,
-                   "reason": f"error: {failure}", "run_dir": str(out)}
-    if view is not None and args.view != "web":  # web: after the summary (it waits)
-        rec = view.stop()
-        summary["recording"] = str(rec) if rec else None
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    with deferred_sigint() as pressed:
+        summary, tracks = summarise(out, scenario.name, scenario.goal, res, failure)
+        if stopped:
+            summary["reason"] = "stopped"
+            summary["stop_sent"] = early_stop
+        try:
+            draw(out, scenario, summary, tracks)
+        except Exception as e:  # noqa: BLE001 - the plot never costs the summary
+            print(f"hil run: trajectory.png not drawn: {e}", file=sys.stderr)
+        if view is not None and args.view != "web":  # web: after the summary (it waits)
+            rec = view.stop()
+            summary["recording"] = str(rec) if rec else None
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if failure is not None:
         print(f"hil run: error: {failure}", file=sys.stderr)
+    elif stopped:
+        print("hil run: stopped during the start-up; " + (
+            "a stop frame went to board I" if early_stop else
+            "board I did not answer a stop frame (the rig was not up)"), file=sys.stderr)
     if args.json:
         print(json.dumps(summary), flush=True)
     elif res is not None:
-        print_summary(summary)
+        print("\n".join(summary_text(summary)))
         if summary.get("recording"):
             print(f"recording: {summary['recording']} (hil view {out})")
     if view is not None and args.view == "web":
         view.stop()
+    if stopped or pressed:
+        return 130
     return exit_status(res, failure)
 
 
@@ -171,93 +179,35 @@ class _Progress:
             print(f"hil run: {msg}", file=sys.stderr, flush=True)
 
 
-def _read_csv(path: Path) -> list[dict[str, str]]:
-    with path.open(newline="") as f:
-        return list(csv.DictReader(f))
+def _stop_after_interrupt(rig: RigChild, baud: int) -> bool:
+    """Ctrl-C before the master ran: the rig is given a few seconds to come up, and board I
+    gets a stop frame, as it would from a master that had started."""
+    try:
+        info = rig.wait_ready(timeout=10.0)
+    except RigError:
+        return False
+    return run_loop(lambda: stop_frame(info["com1"], baud))
 
 
-def _truth_at(truth: list[tuple[float, float, float, float]], t: float) -> tuple[float, float]:
-    best = min(truth, key=lambda r: abs(r[0] - t))
-    return best[1], best[2]
+def draw(out: Path, scenario: Scenario, summary: dict[str, Any], tracks: Tracks) -> None:
+    """trajectory.png, when there is anything to draw (matplotlib: 0.3 s, imported here
+    and not for every hil command)."""
+    if not (tracks.truth or tracks.odometry):
+        return
+    from tools.experiments.plot import trajectory_png
+    state = "goal reached" if summary["goal_reached"] else summary["reason"]
+    trajectory_png(str(out / "trajectory.png"), scenario, tracks.truth, tracks.odometry,
+                   tracks.ekf, tracks.collisions,
+                   f"{scenario.name}: {state} in {summary['time_s']:.1f} s")
 
 
-DEADLINE_MS = PERIOD_S * 1000
-
-
-def summarise(out: Path, scenario: Scenario, res: Any) -> dict[str, Any]:
-    tel = _read_csv(out / "telemetry.csv")
-    rows = _read_csv(out / "truth.csv")
-    truth = [(float(r["t_monotonic"]), float(r["x_m"]), float(r["y_m"]), float(r["theta_rad"]))
-             for r in rows if not r["event"]]
-    coll = [(float(r["x_m"]), float(r["y_m"])) for r in rows if r["event"]]
-    t_end = res.t_end
-    truth_run = [r for r in truth if r[0] <= t_end + 0.05]
-    tx, ty = _truth_at(truth_run or truth, t_end)
-    path = sum(math.hypot(b[1] - a[1], b[2] - a[2]) for a, b in zip(truth_run, truth_run[1:],
-                                                                     strict=False))
-    gx, gy = scenario.goal  # type: ignore[misc]
-    # every request counts: one with no good reply by the deadline counts as the deadline, so
-    # the quantiles are of what the control loop saw (with many timeouts, a lower bound), not
-    # of the replies that survived (``com1``/``com2`` keep those: answered exchanges only)
-    exch = [float(r["com1_ms"]) if r["com1_ms"] else DEADLINE_MS for r in tel]
-    exch2 = [float(r["com2_ms"]) if r["com2_ms"] else DEADLINE_MS for r in tel]
-    odo = [(float(r["odo_x_m"]), float(r["odo_y_m"])) for r in tel]
-    ekf = [(float(r["ekf_x_m"]), float(r["ekf_y_m"])) for r in tel]
-    from tools.experiments.plot import (
-        trajectory_png,  # matplotlib: 0.3 s, not for every hil command
-    )
-    trajectory_png(str(out / "trajectory.png"), scenario, [(r[1], r[2]) for r in truth_run],
-                   odo, ekf, coll,
-                   f"{scenario.name}: {'goal reached' if res.goal_reached else res.reason} "
-                   f"in {res.time_s:.1f} s")
-    fin_goal = math.hypot(tx - gx, ty - gy)
-    return {
-        "scenario": scenario.name,
-        "goal_reached": bool(res.goal_reached),
-        "reason": res.reason,
-        "collisions": len(coll),
-        "time_s": round(res.time_s, 3),
-        "path_length_m": round(path, 4),
-        "final_goal_distance_m": round(fin_goal, 4),
-        "final_error_odometry_m": round(math.hypot(res.odometry[0] - tx,
-                                                   res.odometry[1] - ty), 4),
-        "final_error_ekf_m": round(math.hypot(res.ekf[0] - tx, res.ekf[1] - ty), 4),
-        "exchange_ms_p50": round(quantile(exch, 0.5), 3),
-        "exchange_ms_p99": round(quantile(exch, 0.99), 3),
-        "com2_exchange_ms_p50": round(quantile(exch2, 0.5), 3),
-        "com2_exchange_ms_p99": round(quantile(exch2, 0.99), 3),
-        "missed_periods": res.missed_periods,
-        "skipped_periods": res.skipped_periods,
-        "cycles": res.cycles,
-        "frames": res.com1["frames"] + res.com2["frames"],
-        "checksum_errors": res.com1["checksum_errors"] + res.com2["checksum_errors"],
-        "timeouts": res.com1["timeouts"] + res.com2["timeouts"],
-        "stale": {"com1": res.com1["stale"], "com2": res.com2["stale"]},
-        "implausible": {"com1": res.com1["implausible"], "com2": res.com2["implausible"]},
-        "gated": dict(res.ekf_gated),
-        "sensors": dict(res.sensors),
-        "max_odometry_step_m": round(res.max_odometry_step_m, 4),
-        "com1": res.com1,
-        "com2": res.com2,
-        "stop_sent": res.stop_sent,
-        "run_dir": str(out),
-    }
-
-
-def print_summary(s: dict[str, Any]) -> None:
-    ok = "reached" if s["goal_reached"] else f"NOT reached ({s['reason']})"
-    print(f"scenario {s['scenario']}: goal {ok} in {s['time_s']:.1f} s, path "
-          f"{s['path_length_m']:.2f} m, {s['collisions']} collisions, "
-          f"{s['final_goal_distance_m'] * 100:.1f} cm from the goal (truth)")
-    print(f"final position error: odometry {s['final_error_odometry_m'] * 1000:.1f} mm, "
-          f"EKF {s['final_error_ekf_m'] * 1000:.1f} mm")
-    print(f"links: {s['frames']} frames, {s['checksum_errors']} checksum errors, "
-          f"{s['timeouts']} timeouts, {s['missed_periods']} missed periods; exchange COM1 "
-          f"p50 {s['exchange_ms_p50']:.2f} ms p99 {s['exchange_ms_p99']:.2f} ms, COM2 p50 "
-          f"{s['com2_exchange_ms_p50']:.2f} ms p99 {s['com2_exchange_ms_p99']:.2f} ms")
-    print(f"rejected before the estimator: {s['implausible']['com1']} / "
-          f"{s['implausible']['com2']} implausible, {s['stale']['com1']} / "
-          f"{s['stale']['com2']} stale (COM1 / COM2); EKF gated {s['gated']['position']} "
-          f"positions, {s['gated']['heading']} headings; largest odometry step "
-          f"{s['max_odometry_step_m'] * 1000:.1f} mm a period")
-    print(f"run folder: {s['run_dir']} (telemetry.csv, truth.csv, trajectory.png)")
+@contextlib.contextmanager
+def deferred_sigint() -> Iterator[list[int]]:
+    """Ctrl-C while the summary is written is noted, not raised: the run folder is whole
+    and the exit status says it was pressed (130)."""
+    pressed: list[int] = []
+    old = signal.signal(signal.SIGINT, lambda *_: pressed.append(1))
+    try:
+        yield pressed
+    finally:
+        signal.signal(signal.SIGINT, old)

@@ -44,7 +44,7 @@ def _folder(path: Path) -> Path:
 
 def build(folder: Path, out: Path) -> int:
     """The recording of ``folder`` from its CSV files into ``out``; the poses logged."""
-    from tools.view.folder import RunFolder
+    from tools.harness.runfolder import RunFolder
     from tools.view.live import require_rerun
     from tools.view.scene import record
 

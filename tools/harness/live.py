@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
-import os
 import shlex
 import signal
 import subprocess
@@ -323,8 +322,8 @@ class MasterProcess:
 def our_master_cmd(*extra: str) -> str:
     """``hil master`` of this very code as a --master-cmd template."""
     import sys
-    root = str(Path(__file__).resolve().parents[2])
-    env = f"env PYTHONPATH={shlex.quote(root)}" + (
-        f":{shlex.quote(os.environ['PYTHONPATH'])}" if os.environ.get("PYTHONPATH") else "")
+
+    from protocols.link.spawn import child_env
+    env = f"env PYTHONPATH={shlex.quote(child_env()['PYTHONPATH'])}"
     return " ".join([env, shlex.quote(sys.executable), "-m", "tools.cli", "master",
                      "--com1", "{com1}", "--com2", "{com2}", *map(shlex.quote, extra)])

@@ -68,3 +68,24 @@ async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None
         t2.close()
         if capture is not None:
             capture.close()
+
+
+async def stop_frame(com1: str, baud: int) -> bool:
+    """One stop frame on COM1 (SEQ 1, as a master's first command), and whether board I
+    answered it within the reply deadline: what ``hil run`` sends when it is stopped before
+    its master has taken over (a Ctrl-C during the start-up), so that the boards are left
+    stopped whatever state they were in."""
+    from master.drivers import Board1Driver
+    from protocols import board1
+
+    try:
+        tr = SerialTransport(com1, baud)
+    except LinkError:
+        return False
+    try:
+        rep, _ = await Board1Driver(tr, baud=baud).exchange(board1.Command.stop(1))
+        return rep is not None
+    except (LinkError, OSError):
+        return False
+    finally:
+        tr.close()

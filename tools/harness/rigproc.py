@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
-from pathlib import Path
 
 from protocols.errors import HilError
+from protocols.link.spawn import child_env
 
-ROOT = Path(__file__).resolve().parents[1]
+__all__ = ["RigChild", "RigError", "child_env"]
 
 
 class RigError(HilError):
@@ -21,25 +22,54 @@ class RigError(HilError):
 class RigChild:
     """``hil rig ARGS`` in a child process of this same code, in the caller's folder (paths
     in ARGS mean what they mean to the caller); ``info`` is its ready line, and
-    ``stderr_text`` what it said, once it has ended."""
+    ``stderr_text`` what it said, once it has ended.
+
+    The rig runs in a session of its own, so a Ctrl-C typed into the caller's terminal
+    (SIGINT to the whole foreground process group) does not reach it: the caller's master
+    sends its stop frame to boards that are still there, and the rig is stopped after
+    that (SIGTERM on leaving the ``with``).  It also ends by itself when the caller dies
+    (``--exit-with-parent``: the end of its standard input)."""
 
     def __init__(self, *args: str) -> None:
         self.args = list(args)
         self.proc: subprocess.Popen | None = None
         self.info: dict = {}
         self.stderr_text = ""
+        self._stopped = False
 
     def __enter__(self) -> RigChild:
-        path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
-        self.proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "rig", *self.args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True, env={**os.environ, "PYTHONPATH": path})
-        line = self.proc.stdout.readline() if self.proc.stdout else ""
+        self.spawn()
+        try:
+            self.wait_ready()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def spawn(self) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "rig",
+                                      "--exit-with-parent", *self.args],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True, env=child_env(),
+                                     start_new_session=True)
+
+    def wait_ready(self, timeout: float | None = None) -> dict:
+        """The ready line (``info``); RigError when the rig ends first or says nothing
+        within ``timeout`` seconds."""
+        assert self.proc is not None and self.proc.stdout is not None
+        if self.info:
+            return self.info
+        if timeout is not None:
+            ready, _, _ = select.select([self.proc.stdout], [], [], timeout)
+            if not ready:
+                raise RigError(f"the rig did not start within {timeout:g} s")
+        line = self.proc.stdout.readline()
         if not line:
+            self.proc.wait()
             err = self.proc.stderr.read().strip() if self.proc.stderr else ""
             raise RigError(f"the rig did not start: {err.splitlines()[-1] if err else '?'}")
         self.info = json.loads(line)
-        return self
+        return self.info
 
     def cpu_seconds(self) -> float:
         assert self.proc is not None
@@ -48,8 +78,13 @@ class RigChild:
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
     def __exit__(self, *exc: object) -> None:
-        if self.proc is None:
+        self.stop()
+
+    def stop(self) -> None:
+        """SIGTERM, and what it said; once (a second call does nothing)."""
+        if self.proc is None or self._stopped:
             return
+        self._stopped = True
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
         try:
@@ -58,6 +93,6 @@ class RigChild:
             self.proc.kill()
         if self.proc.stderr:
             self.stderr_text = self.proc.stderr.read()
-        for s in (self.proc.stdout, self.proc.stderr):
+        for s in (self.proc.stdin, self.proc.stdout, self.proc.stderr):
             if s:
                 s.close()

@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from tools.view.folder import RunFolder
+from tools.harness.runfolder import RunFolder
 
 KIND_NAMES = ("frame", "bad checksum", "partial", "stray", "request")
 

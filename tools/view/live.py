@@ -10,7 +10,7 @@ Three modes, each leaving ``recording.rrd`` in the run folder:
   is over: nothing runs beside the run, so its exchange and compute times do not move.
 
 While a viewer watches, the logging runs in a process of its own (``tools.view.follow``,
-at SCHED_IDLE) that polls the run folder's files every 0.1 s (``tools.view.folder``) and
+at SCHED_IDLE) that polls the run folder's files every 0.1 s (``tools.harness.runfolder``) and
 sends each poll's rows in columns: nothing is added to the 20 ms cycle but the
 line-buffered telemetry writes.  Even so, on this 2-core machine the work beside the run
 moves the exchange p99 by 0.6-1.8 ms (docs/architecture.md); ``save`` moves it by nothing
@@ -174,7 +174,7 @@ class Follower:
 
     def __init__(self, folder: Path, mode: str, scenario: Any | None, name: str,
                  telemetry: Path | None = None) -> None:
-        from tools.view.folder import RunFolder
+        from tools.harness.runfolder import RunFolder
         from tools.view.scene import Scene
 
         self.folder, self.mode = folder, mode
@@ -207,7 +207,7 @@ class LiveView:
         self.proc: subprocess.Popen | None = None
         if mode == "save":
             return  # made at the end, from the folder (``stop``)
-        from tools.harness.rigproc import ROOT
+        from protocols.link.spawn import child_env
 
         cmd = [sys.executable, "-m", "tools.view.follow", str(folder), "--mode", mode,
                "--name", name]
@@ -215,10 +215,9 @@ class LiveView:
             cmd += ["--scenario", scenario_source]
         if telemetry is not None:
             cmd += ["--telemetry", str(telemetry)]
-        path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True,
-                                     env={**os.environ, "PYTHONPATH": path},
+                                     env=child_env(),
                                      preexec_fn=_background)
         line = self.proc.stdout.readline().strip() if self.proc.stdout else ""
         if not line.startswith("ready"):

@@ -1,6 +1,6 @@
 """What a run looks like in Rerun: the world, the time series, the links.
 
-``Scene`` turns a run folder's rows (``tools.view.folder``) into Rerun entities on one
+``Scene`` turns a run folder's rows (``tools.harness.runfolder``) into Rerun entities on one
 timeline, ``t`` (seconds since the run's first row):
 
 - ``world/``: the obstacles and the goal (static), the stereo camera's points
@@ -490,7 +490,7 @@ def record(folder: Path, out: Path, scenario: Any | None, name: str, recording_i
     save`` once the run is over)."""
     import rerun as rr
 
-    from tools.view.folder import RunFolder
+    from tools.harness.runfolder import RunFolder
 
     rec = rr.RecordingStream("pc104-hil", recording_id=recording_id)
     rec.save(str(out), default_blueprint=blueprint())
