@@ -129,6 +129,12 @@ class MasterResult:
     skipped_periods: int = 0
     #: the sensor specifications the EKF's R was derived from (``SensorSpecs``)
     sensors: dict[str, float] = field(default_factory=dict)
+    #: per cycle, the CPU time (ms, this thread's) of everything the master did between its
+    #: wake-up and its next sleep: the exchange's reads and judging, the EKF, the
+    #: controller, the telemetry row.  Its share of the 20 ms period is the master's load
+    cpu_ms: list[float] = field(default_factory=list)
+    #: the loop time of every command's write (s): the command period, as the master kept it
+    sent_t: list[float] = field(default_factory=list)
 
 
 class TelemetryRow(NamedTuple):
@@ -263,6 +269,8 @@ class Master:
         self._t_start: float | None = None
         self._compute_ms: list[float] = []
         self._cycle_ms: list[float] = []
+        self._cpu_ms: list[float] = []
+        self._sent_t: list[float] = []
         self._pos_offset = (0.0, 0.0)  # position sensor to world, re-anchored after POS_LOST
         self._pos_lost_seen = False
 
@@ -459,6 +467,7 @@ class Master:
                 break
             if t_k - t0 > self.cfg.time_limit_s:
                 break
+            cpu0 = time.thread_time()
             c = await self._exchange(k, t_k, cmd)
             if c.r1 is None or c.r2 is None:
                 late += 1
@@ -475,6 +484,7 @@ class Master:
             self._compute_ms.append(c.compute_ms)
             if self._writer is not None or self._rows is not None:
                 self._telemetry(c)
+            self._cpu_ms.append((time.thread_time() - cpu0) * 1000)
             k += 1
             self._progress = (k, skipped, late, self._max_step)
         return self._result(reached, reason)
@@ -485,6 +495,7 @@ class Master:
         read time)."""
         loop = asyncio.get_running_loop()
         c0 = loop.time()
+        self._sent_t.append(c0)
         t_enc = self.b1.gate.t_last  # the request time of the last accepted COM1 reply
         if self.cfg.sequential:
             r1, ms1 = await self._send(cmd)
@@ -603,7 +614,8 @@ class Master:
                             max_odometry_step_m=max_step,
                             ekf_gated=dict(self.ekf.gated if self.ekf is not None else
                                            {"position": 0, "heading": 0, "reopened": 0}),
-                            skipped_periods=skipped, sensors=asdict(self.cfg.sensors))
+                            skipped_periods=skipped, sensors=asdict(self.cfg.sensors),
+                            cpu_ms=self._cpu_ms, sent_t=self._sent_t)
 
     def _pos_cov(self) -> tuple[float, float, float]:
         assert self.ekf is not None

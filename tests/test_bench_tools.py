@@ -109,29 +109,45 @@ def test_a_tap_whose_board_goes_away_says_so_and_exits_non_zero():
     assert "Traceback" not in err
 
 
+def _judged(res: dict) -> tuple:
+    """What the master's judgement of the replies' timing decided: timeouts, stale and
+    implausible replies per port, missed and skipped periods."""
+    return (res["missed_periods"], res["skipped_periods"],
+            *(res[p][k] for p in ("com1", "com2") for k in ("timeouts", "stale", "implausible")))
+
+
 def test_a_replay_over_ptys_makes_the_master_send_the_same_commands(tmp_path):
     """Record a run, replay its board side to a fresh master: the same commands, byte for
-    byte.  A missed period (a host stall) in either run changes the master's own timeline,
-    so such an attempt is repeated once."""
-    for _attempt in range(2):
-        with RigProcess("--no-vision", "--pcap", str(tmp_path / "rig.pcapng")) as rig:
-            first = master(rig.info["com1"], rig.info["com2"], "--pcap",
-                           str(tmp_path / "m1.pcapng"))
-        with HilProcess("replay", str(tmp_path / "rig.pcapng")) as rep:
+    byte.  The master's commands are a function of the replies and of what it judged of
+    their timing (a timeout, a stale or an implausible reply: docs/protocol.md, "What the
+    master's output depends on"), so the comparison holds where both runs judged alike;
+    a host stall that changed a judgement in either run is told apart and the pair run
+    once more."""
+    for attempt in range(3):
+        d = tmp_path / f"attempt{attempt}"
+        d.mkdir()
+        with RigProcess("--no-vision", "--pcap", str(d / "rig.pcapng")) as rig:
+            first = master(rig.info["com1"], rig.info["com2"], "--pcap", str(d / "m1.pcapng"))
+        with HilProcess("replay", str(d / "rig.pcapng")) as rep:
             second = master(rep.info["com1"], rep.info["com2"], "--pcap",
-                            str(tmp_path / "m2.pcapng"))
+                            str(d / "m2.pcapng"))
             code = rep.stop()
             err = rep.stderr_text()
-        if first["missed_periods"] == second["missed_periods"] == 0:
+        if _judged(first) == _judged(second) and first["missed_periods"] == 0:
             break
     assert code == 0, err
+    assert _judged(first) == _judged(second), (first, second)
     assert "0 requests differed" in err
-    a, b = streams(tmp_path / "m1.pcapng"), streams(tmp_path / "m2.pcapng")
-    assert a[(1, TO_BOARD)] == b[(1, TO_BOARD)]  # the same commands, byte for byte
+    a, b = streams(d / "m1.pcapng"), streams(d / "m2.pcapng")
+    c1, c2 = a[(1, TO_BOARD)], b[(1, TO_BOARD)]
+    n = icd.COMMAND_LEN
+    diff = next((k for k in range(0, min(len(c1), len(c2)), n) if c1[k:k + n] != c2[k:k + n]),
+                None)
+    assert diff is None, (f"command {diff // n} differs: {c1[diff:diff + n].hex()} against "
+                          f"{c2[diff:diff + n].hex()}; judged {_judged(first)}")
     assert a == b
     assert second["cycles"] == first["cycles"] and second["ekf"] == first["ekf"]
-    n = len(a[(1, TO_BOARD)]) // icd.COMMAND_LEN
-    assert n > 100
+    assert len(c1) // n > 100
 
 
 def _listening(port: int) -> list[str]:

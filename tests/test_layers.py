@@ -34,7 +34,7 @@ def test_the_scan_sees_relative_function_level_and_upward_imports(tmp_path, monk
 
 def test_the_architecture_page_shows_the_imports_as_they_are():
     page = (layers.ROOT / "docs" / "architecture.md").read_text()
-    assert layers.mermaid() in page, "docs/architecture.md: run python -m tools.layers"
+    assert layers.mermaid() in page, "docs/architecture.md: run python -m tools.layers --write"
 
 
 def test_the_private_asyncio_names_the_virtual_loop_relies_on_are_there():

@@ -2,6 +2,7 @@
 in docs/architecture.md and the rules tests/test_layers.py holds.
 
     python -m tools.layers            # a Mermaid diagram of the package imports
+    python -m tools.layers --write    # ... put into docs/architecture.md
     python -m tools.layers --edges    # one line per module import: FROM -> TO
 
 The layers, bottom to top: ``protocols`` < ``sim`` < ``firmware_emu`` < ``master`` <
@@ -108,8 +109,17 @@ def main() -> None:
     p = argparse.ArgumentParser(prog="python -m tools.layers", description=__doc__.split(
         "\n\n")[0])
     p.add_argument("--edges", action="store_true", help="one line per module import")
+    p.add_argument("--write", action="store_true",
+                   help="put the diagram into docs/architecture.md (its mermaid block)")
     args = p.parse_args()
-    if args.edges:
+    if args.write:
+        page = ROOT / "docs" / "architecture.md"
+        text = page.read_text()
+        start = text.index("```mermaid\ngraph BT\n") + len("```mermaid\n")
+        end = text.index("```", start)
+        page.write_text(text[:start] + mermaid() + "\n" + text[end:])
+        print(f"{page}: the diagram written")
+    elif args.edges:
         for path, line, src, tgt in edges():
             print(f"{path}:{line}: {src} -> {tgt}")
     else:

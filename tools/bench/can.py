@@ -12,8 +12,9 @@ from protocols import icd
 from protocols.link import run as run_loop
 from protocols.link.clock import try_realtime_priority
 from sim import load_scenario
+from tools.bench import emit_bench
 from tools.process import prompt_gil
-from tools.report import emit_json, table
+from tools.report import table
 
 NAMES = {0x181: "DRIVE_FB", 0x201: "NAV_POSE", 0x202: "NAV_RATE", 0x301: "SONAR_A",
          0x302: "SONAR_B", 0x101: "DRIVE_CMD", 0x701: "HEARTBEAT_PC104",
@@ -67,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
            "reaction_ms_p50": round(float(np.percentile(react, 50)), 3) if react else None,
            "per_frame": {k: {kk: round(vv, 3) for kk, vv in v.items()} for k, v in per.items()}}
     if args.json:
-        emit_json(out)
+        emit_bench(out)
         return 0
     print(f"CAN over python-can's virtual bus, {args.seconds:.0f} s, rig and master in one "
           "process (the virtual bus does not cross processes)")

@@ -9,7 +9,8 @@ from typing import Any
 
 from protocols import board1, board2
 from protocols.codec import FrameCodec
-from tools.report import emit_json, table
+from tools.bench import emit_bench
+from tools.report import table
 
 
 def samples() -> list[tuple[FrameCodec, dict[str, Any]]]:
@@ -54,7 +55,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     res = measure(args.number)
     if args.json:
-        emit_json({"form": "fast (struct plan; parse: the deframers' body-only parse)",
+        emit_bench({"form": "fast (struct plan; parse: the deframers' body-only parse)",
                    "build_us": res["fast"]["build"], "parse_us": res["decoder"]["parse"],
                    "fast_full_parse_us": res["fast"]["parse"],
                    "compiled_build_us": res["compiled"]["build"],

@@ -18,8 +18,9 @@ import statistics
 import time
 
 from protocols.errors import HilError
+from tools.bench import emit_bench
 from tools.experiments.runner import Case, run_cases
-from tools.report import emit_json, table
+from tools.report import table
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -54,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         raise HilError(f"{len(failed)} of {len(res)} runs failed: {failed[0]['error']}")
     per_min = len(res) / wall * 60
     if args.json:
-        emit_json({"virtual_speedup": round(speedup, 2), "runs_per_minute": round(per_min, 2),
+        emit_bench({"virtual_speedup": round(speedup, 2), "runs_per_minute": round(per_min, 2),
                    "workers": args.workers, "runs": args.runs,
                    "virtual_speedup_runs": [round(s, 2) for s in warm],
                    "first_run_speedup": round(cold, 2),

@@ -20,7 +20,8 @@ from master.fuzzy import (
     Mamdani,
     Rule,
 )
-from tools.report import emit_json, table
+from tools.bench import emit_bench
+from tools.report import table
 
 OUT_MF, U = SPEED_MF, SPEED_UNIVERSE
 
@@ -93,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         sk_rate = n / (time.perf_counter() - w)
         diff = float(np.max(np.abs(np.array(got[:n]) - np.array(ref))))
     if args.json:
-        emit_json({"ours_evals_per_s": round(ours_rate, 1),
+        emit_bench({"ours_evals_per_s": round(ours_rate, 1),
                    "ours_batch_evals_per_s": round(batch_rate, 1),
                    "skfuzzy_evals_per_s": round(sk_rate, 2) if sk_rate else None,
                    "max_abs_difference": diff})

@@ -11,8 +11,9 @@ import termios
 import time
 import tty
 
+from tools.bench import emit_bench
 from tools.harness.rigproc import RigChild
-from tools.report import emit_json, quantile, table
+from tools.report import quantile, table
 
 STOP = bytes.fromhex("a5 00 00 00 5b")
 
@@ -100,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
            "turnaround_ms_p50_board2": round(statistics.median(res["turn2"]), 3),
            "exchanges": len(res["ex1"]) + len(res["ex2"])}
     if args.json:
-        emit_json(fig)
+        emit_bench(fig)
         return 0
     print(f"rig polled at 50 Hz for {args.seconds:.0f} s, both ports at once")
     table(["figure", "measured", "target"], [

@@ -10,7 +10,8 @@ import numpy as np
 from sim import Simulator, load_scenario
 from sim.batch import BatchSim
 from sim.simulator import WheelInput
-from tools.report import emit_json, table
+from tools.bench import emit_bench
+from tools.report import table
 
 
 def single(seconds: float, segment_s: float, engine: str = "numpy") -> float:
@@ -50,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     short_sc = single(args.seconds / 4, 0.01, "scalar")
     rate, _ = batch(args.robots, 2000)
     if args.json:
-        emit_json({"realtime_factor": round(long, 1),
+        emit_bench({"realtime_factor": round(long, 1),
                    "realtime_factor_20ms_inputs": round(ctrl, 1),
                    "realtime_factor_10ms_numpy": round(short_np, 1),
                    "realtime_factor_10ms_scalar": round(short_sc, 1),

@@ -85,7 +85,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tools.bench import emit_bench, host_note
+    from tools.bench import emit_bench
     if args.starts < 1:
         raise ConfigError("--starts must be at least 1")
     if args.cold:
@@ -109,7 +109,6 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         emit_bench(out)
         return 0
-    host_note()
     print(f"{'cold' if args.cold else 'warm'} starts: {args.starts}; first byte median "
           f"{out['first_byte_s_median']:.3f} s (max {out['first_byte_s_max']:.3f}); first "
           f"driving command median {out['first_drive_s_median']:.3f} s "

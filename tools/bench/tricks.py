@@ -21,7 +21,8 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 from protocols.numeric import quantile
-from tools.report import emit_json, table
+from tools.bench import emit_bench
+from tools.report import table
 
 
 class _PlainVirtualLoop(asyncio.SelectorEventLoop):
@@ -153,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
     res = measure(tricks, args.reps, args.scenario,
                   lambda m: print(f"hil bench tricks: {m}", file=sys.stderr, flush=True))
     if args.json:
-        emit_json(res)
+        emit_bench(res)
         return 0
     table(["trick", "speed-up on", "off", "gain", "compute p99 on", "off"],
           [[t, f"{r['speedup_on']}x", f"{r['speedup_off']}x", f"{r['gain_pct']:+.1f} %",

@@ -15,6 +15,7 @@ BENCHES = {
     "experiment": "tools.bench.experiment",
     "tricks": "tools.bench.tricks",
     "start": "tools.bench.start",
+    "all": "tools.bench.all",
 }
 
 
@@ -32,4 +33,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         bp = bsub.add_parser(name, help=m.__doc__.splitlines()[0] if m.__doc__ else name)
         bp.add_argument("--json", action="store_true", help="print one JSON object instead")
         m.add_arguments(bp)
-        bp.set_defaults(func=m.run)
+        bp.set_defaults(func=_with_host(m.run))
+
+
+def _with_host(run):  # noqa: ANN001, ANN202
+    """The bench, then (a table for a person) the host it ran on, under it on stderr; the
+    JSON object carries it as ``host``."""
+    def bench(args: argparse.Namespace) -> int:
+        code = run(args)
+        if not args.json:
+            from tools.bench import host_note
+            host_note()
+        return int(code or 0)
+    return bench
