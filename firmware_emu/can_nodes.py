@@ -26,7 +26,7 @@ from typing import Any
 
 from protocols import can as cdb
 from protocols import icd
-from protocols.numeric import int16
+from protocols.numeric import int16, wrap_pi
 
 from .backend import CanBackend
 
@@ -189,8 +189,7 @@ class NavNode(Node):
             mid = self.theta + rate * dt / 2
             self.x += d * math.cos(mid)
             self.y += d * math.sin(mid)
-            self.theta = math.atan2(math.sin(self.theta + rate * dt),
-                                    math.cos(self.theta + rate * dt))
+            self.theta = wrap_pi(self.theta + rate * dt)
             self.speed = d / dt if dt > 0 else 0.0
         self._last_counts = (int(counts[0]), int(counts[1]))
         self._last_t = t

@@ -16,6 +16,7 @@ import numpy as np
 
 from protocols import icd
 from protocols.capture import TO_BOARD, TO_PC104
+from protocols.icd import BAUD
 from protocols.link import Clock, MemoryTransport, PtyTransport, SerialTransport, memory_pair
 from protocols.link.capture import CaptureFile
 from protocols.link.clock import cancel_and_wait
@@ -36,7 +37,7 @@ from .vision import VisionServer
 class RigConfig:
     scenario: Scenario
     seed: int | None = None
-    baud: int = 9600
+    baud: int = BAUD
     fw_latency_s: tuple[float, float] = (icd.FW_LATENCY_BOARD1_S, icd.FW_LATENCY_BOARD2_S)
     faults: dict[str, PortFaults] = field(default_factory=dict)
     fault_seed: int = 0

@@ -27,9 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from protocols.icd import VISION_MAX_RANGE_M, VISION_MIN_RANGE_M
 from protocols.numeric import wrap_pi
 
-MIN_RANGE_M, MAX_RANGE_M = 0.5, 6.0
+MIN_RANGE_M, MAX_RANGE_M = VISION_MIN_RANGE_M, VISION_MAX_RANGE_M
 
 
 

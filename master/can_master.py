@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 from protocols import can as cdb
 from protocols import icd
+from protocols.icd import CAN_HEARTBEAT_EVERY
 from protocols.link import Clock
 from protocols.link.canbus import CanPort
 
@@ -163,7 +164,7 @@ class CanMaster:
                     break
                 if t_k - t0 > cfg.time_limit_s:
                     break
-                if (k - 1) % 25 == 0:
+                if (k - 1) % CAN_HEARTBEAT_EVERY == 0:
                     self._send("HEARTBEAT_PC104", {"state": cdb.STATE_OPERATIONAL})
                 for node in ("DRIVE", "NAV", "SONAR"):
                     seen = self.heartbeat.get(node, t0)

@@ -45,6 +45,7 @@ from .fuzzy import (
     right,
     tri,
 )
+from .robot import RobotParams
 
 
 @dataclass
@@ -60,12 +61,6 @@ class Observation:
     theta_error_deg: float  # Choomuang's, after eqs. 24-26
     obstacle: Obstacle | None  # the camera's nearest point, robot frame
     ir: np.ndarray | None  # the nine IR ranges (m), sim.IR_BEARINGS_DEG order
-
-
-@dataclass
-class RobotParams:
-    track_m: float = 0.208
-    top_speed_m_s: float = 0.45
 
 
 class Controller:

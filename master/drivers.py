@@ -33,7 +33,7 @@ from protocols import board1, board2, icd
 from protocols.board2 import hdg_to_heading
 from protocols.events import ChecksumFailed, FrameReceived, FrameTimedOut, StrayBytesDiscarded
 from protocols.framing import Deframer
-from protocols.icd import LINK_DOWN_AFTER, M_PER_COUNT, REPLY_DEADLINE_S
+from protocols.icd import BAUD, LINK_DOWN_AFTER, M_PER_COUNT, REPLY_DEADLINE_S
 from protocols.link import Clock
 from protocols.link.transport import Transport
 from protocols.numeric import quantile, unwrap16
@@ -75,13 +75,13 @@ class PortStats:
 
 class _Driver:
     def __init__(self, name: str, transport: Transport, deframer: Deframer,
-                 deadline_s: float = REPLY_DEADLINE_S, baud: int = 9600,
+                 deadline_s: float = REPLY_DEADLINE_S, baud: int = BAUD,
                  limits: Limits | None = None) -> None:
         self.name = name
         self.tr = transport
         self.deframer = deframer
         self.deadline_s = deadline_s
-        self.t_byte = 10.0 / baud
+        self.t_byte = icd.t_byte(baud)
         self.limits = limits or Limits()
         self.stats = PortStats(name)
         self.clock = Clock()
@@ -207,7 +207,7 @@ class _Driver:
 
 class Board1Driver(_Driver):
     def __init__(self, transport: Transport, deadline_s: float = REPLY_DEADLINE_S,
-                 baud: int = 9600, limits: Limits | None = None) -> None:
+                 baud: int = BAUD, limits: Limits | None = None) -> None:
         super().__init__("COM1", transport, board1.reply_deframer(), deadline_s, baud, limits)
         self.gate = EncoderGate(self.limits)
         self._min_reply_s = self.min_exchange_s(icd.COMMAND_LEN, icd.REPLY_LEN)
@@ -247,7 +247,7 @@ class Board1Driver(_Driver):
 
 class Board2Driver(_Driver):
     def __init__(self, transport: Transport, deadline_s: float = REPLY_DEADLINE_S,
-                 baud: int = 9600, limits: Limits | None = None) -> None:
+                 baud: int = BAUD, limits: Limits | None = None) -> None:
         super().__init__("COM2", transport, board2.reply_deframer(), deadline_s, baud, limits)
         self._accept: dict[int, Any] = {}  # accept(reply) per request byte
         self._request = {r: bytes([r]) for r in self.KINDS}

@@ -87,7 +87,8 @@ class PaperEKF(ExtendedKalmanFilter):
     """filterpy's EKF with the paper's motion model, Jacobians and input covariance."""
 
     def __init__(self, x0: float, y0: float, th0: float, track_m: float, *,
-                 k_wheel: float = 0.02, count_m: float = 0.00145,
+                 k_wheel: float = 0.02,  # not ICD: a 2 % wheel error
+                 count_m: float = 0.00145,
                  q: tuple[float, float, float] = (1e-7, 1e-7, 1e-6),
                  specs: SensorSpecs | None = None) -> None:
         super().__init__(dim_x=3, dim_z=3, dim_u=2)

@@ -134,7 +134,7 @@ def compiled() -> tuple[Callable[..., tuple], Callable[..., tuple]]:
             from numba import njit
             pair = (njit(cache=True)(motion), njit(cache=True)(joseph_identity))
             eye = np.eye(3)
-            pair[0](np.zeros(3), 0.0, 0.0, 0.2, 0.02, 1e-6, eye)
+            pair[0](np.zeros(3), 0.0, 0.0, 0.2, 0.02, 1e-6, eye)  # not ICD: k_wheel
             pair[1](np.zeros(3), eye, np.zeros(3), eye)
             _compiled = pair
     return _compiled

@@ -38,7 +38,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from protocols import icd
 from protocols.numeric import unwrap16, wrap_pi
+
+from .robot import RobotParams
 
 MARGIN = 1.5
 SLACK_S = 0.005
@@ -53,9 +56,9 @@ class Limits:
     """What the robot can do, from the master's configuration.  The rates are worked out
     once (``__post_init__``): every reply asks."""
 
-    top_speed_m_s: float = 0.45
-    track_m: float = 0.208
-    count_m: float = math.pi * 0.0925 / 200
+    top_speed_m_s: float = RobotParams.top_speed_m_s
+    track_m: float = RobotParams.track_m
+    count_m: float = math.pi * RobotParams.wheel_diameter_m / icd.COUNTS_PER_REV
     margin: float = MARGIN
     slack_s: float = SLACK_S
 

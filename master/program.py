@@ -33,18 +33,19 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import IO, TYPE_CHECKING, Any, NamedTuple
 
-from protocols import board1, board2
+from protocols import board1, board2, icd
 from protocols.board2 import hdg_to_heading
 from protocols.errors import HilError, LinkError
-from protocols.icd import M_PER_COUNT, PERIOD_S
+from protocols.icd import BAUD, M_PER_COUNT, PERIOD_S
 from protocols.link import Clock
 from protocols.link.transport import Transport
 from protocols.numeric import wrap_pi
 
 from .avoidance import Avoidance, Obstacle, nearest
-from .controllers import Observation, RobotParams, make_controller
+from .controllers import Observation, make_controller
 from .drivers import Board1Driver, Board2Driver, probe
 from .plausibility import Limits
+from .robot import RobotParams
 from .sensors import SensorSpecs
 
 if TYPE_CHECKING:
@@ -68,15 +69,16 @@ class MasterConfig:
     start: tuple[float, float] = (0.0, 0.0)
     tolerance_m: float = 0.10
     time_limit_s: float = 120.0
-    track_m: float = 0.208
-    wheel_diameter_m: float = 0.0925
-    counts_per_rev: int = 200
+    track_m: float = RobotParams.track_m
+    wheel_diameter_m: float = RobotParams.wheel_diameter_m
+    counts_per_rev: int = icd.COUNTS_PER_REV
     avoidance: str = "tangent"
     controller: str = "choomuang"  # master.controllers.CONTROLLERS
-    top_speed_m_s: float = 0.45  # wheel speed at full duty (the controllers' 100 %)
+    #: wheel speed at full duty (the controllers' 100 %)
+    top_speed_m_s: float = RobotParams.top_speed_m_s
     min_duty: float = 0.06
     give_up_s: float = 3.0
-    baud: int = 9600  # T_byte for the earliest a reply can complete (stale replies)
+    baud: int = BAUD  # T_byte for the earliest a reply can complete (stale replies)
     sequential: bool = False  # service the ports one after the other (bench only)
     #: the EKF given board II's position (False: the experiments' negative control, the
     #: compass alone corrects the odometry)

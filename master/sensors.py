@@ -24,7 +24,7 @@ class SensorSpecs:
     compass_resolution_deg: float = 0.1
     compass_accuracy_deg: float = 1.0
     position_counts_per_inch: float = 400.0
-    position_scale_accuracy: float = 0.02
+    position_scale_accuracy: float = 0.02  # not ICD: 2 %
 
     def heading_variance(self) -> float:
         """rad^2: the resolution's quantisation (uniform, q^2/12) plus the accuracy."""

@@ -28,6 +28,8 @@ import construct as cs
 
 from .codec import FrameCodec
 from .framing import Deframer
+from .icd import BOARD2_REPLY_LEN
+from .numeric import wrap_pi
 
 REQ_ALL = 0x41
 REQ_HEADING = 0x48
@@ -51,15 +53,18 @@ CODECS = {
     0xC1: FrameCodec(
         "board2_all",
         _body(0xC1, "hdg" / cs.Int16ub, "x" / cs.Int16sb, "y" / cs.Int16sb, "stat" / _stat),
-        9,
+        BOARD2_REPLY_LEN["all"],
     ),
-    0xC2: FrameCodec("board2_heading", _body(0xC2, "hdg" / cs.Int16ub, "stat" / _stat), 5),
+    0xC2: FrameCodec("board2_heading", _body(0xC2, "hdg" / cs.Int16ub, "stat" / _stat),
+                     BOARD2_REPLY_LEN["heading"]),
     0xC3: FrameCodec(
-        "board2_position", _body(0xC3, "x" / cs.Int16sb, "y" / cs.Int16sb, "stat" / _stat), 7
+        "board2_position", _body(0xC3, "x" / cs.Int16sb, "y" / cs.Int16sb, "stat" / _stat),
+        BOARD2_REPLY_LEN["position"]
     ),
-    0xC4: FrameCodec("board2_zeroed", _body(0xC4, "stat" / _stat), 3),
-    0xC5: FrameCodec("board2_version", _body(0xC5, "major" / cs.Int8ub, "minor" / cs.Int8ub), 4),
-    0xCF: FrameCodec("board2_nak", _body(0xCF, "byte" / cs.Int8ub), 3),
+    0xC4: FrameCodec("board2_zeroed", _body(0xC4, "stat" / _stat), BOARD2_REPLY_LEN["zeroed"]),
+    0xC5: FrameCodec("board2_version", _body(0xC5, "major" / cs.Int8ub, "minor" / cs.Int8ub),
+                     BOARD2_REPLY_LEN["version"]),
+    0xCF: FrameCodec("board2_nak", _body(0xCF, "byte" / cs.Int8ub), BOARD2_REPLY_LEN["nak"]),
 }
 REPLY_LENGTHS = {h: c.length for h, c in CODECS.items()}
 
@@ -142,4 +147,4 @@ def heading_to_hdg(theta_rad: float) -> int:
 def hdg_to_heading(hdg: int) -> float:
     """Compass HDG to world heading in radians, wrapped to (-pi, pi]."""
     theta = math.radians(90.0 - hdg / 10.0)
-    return math.atan2(math.sin(theta), math.cos(theta))
+    return wrap_pi(theta)

@@ -11,6 +11,8 @@ BITS_PER_BYTE = 10  # 8N1: start bit, 8 data bits, stop bit
 
 def t_byte(baud: int = BAUD) -> float:
     """One byte on the wire: 10 bit times (1.0417 ms at 9600 baud)."""
+    if not isinstance(baud, int) or isinstance(baud, bool) or baud <= 0:
+        raise ValueError(f"baud rate must be a positive integer, got {baud!r}")
     return BITS_PER_BYTE / baud
 
 
@@ -29,6 +31,9 @@ COUNTS_PER_REV = 200  # wheel encoders
 POSITION_COUNTS_PER_INCH = 400
 M_PER_COUNT = 0.0254 / POSITION_COUNTS_PER_INCH  # 0.0635 mm
 BOARD2_VERSION = (1, 0)  # this contract's (MAJOR, MINOR)
+#: board II's reply lengths, header and CHK included, by reply (a request is one byte)
+BOARD2_REPLY_LEN = {"all": 9, "heading": 5, "position": 7, "zeroed": 3, "version": 4,
+                    "nak": 3}
 
 # -- 4. the master's side --------------------------------------------------------------------
 PERIOD_S = 0.020  # one control period
@@ -41,6 +46,7 @@ VISION_MAX_RANGE_M = 6.0
 
 # -- 6. CAN ----------------------------------------------------------------------------------
 CAN_BITRATE = 500_000
+CAN_HEARTBEAT_EVERY = 25  # the PC104's heartbeat: one DRIVE_CMD period in 25 (0.5 s)
 CAN_PERIOD_S = {"DRIVE_CMD": 0.020, "DRIVE_FB": 0.020, "NAV_POSE": 0.020, "NAV_RATE": 0.020,
                 "SONAR_A": 0.100, "SONAR_B": 0.100, "HEARTBEAT": 0.500}
 CAN_COUNTS_PER_REV = 2048

@@ -26,10 +26,8 @@ def int16(v: int) -> int:
 
 
 def unwrap16(prev: int, new: int) -> int:
-    """The change of a free-running 16-bit counter from ``prev`` to ``new`` (ICD 2-3):
-    ``int16(new - prev)``, written out (four calls a control cycle)."""
-    d = (new - prev) & 0xFFFF
-    return d - 0x10000 if d >= 0x8000 else d
+    """The change of a free-running 16-bit counter from ``prev`` to ``new`` (ICD 2-3)."""
+    return int16(new - prev)
 
 
 def quantile(values: Sequence[float], q: float) -> float:

@@ -12,21 +12,14 @@ from __future__ import annotations
 import math
 
 from .errors import ConfigError
-
-BITS_PER_BYTE = 10  # 8N1: start, 8 data, stop
-
-
-def byte_time(baud: int) -> float:
-    if not isinstance(baud, int) or isinstance(baud, bool) or baud <= 0:
-        raise ValueError(f"baud rate must be a positive integer, got {baud!r}")
-    return BITS_PER_BYTE / baud
+from .icd import BAUD, BITS_PER_BYTE, t_byte
 
 
 class UartRx:
     """Completion times of received bytes."""
 
-    def __init__(self, baud: int = 9600, paced: bool = True) -> None:
-        self.t_byte = byte_time(baud)
+    def __init__(self, baud: int = BAUD, paced: bool = True) -> None:
+        self.t_byte = t_byte(baud)
         self.paced = paced
         self._last = float("-inf")
 
@@ -49,8 +42,8 @@ class UartRx:
 class UartTx:
     """Absolute transmit schedule of replies on one port."""
 
-    def __init__(self, baud: int = 9600, paced: bool = True) -> None:
-        self.t_byte = byte_time(baud)
+    def __init__(self, baud: int = BAUD, paced: bool = True) -> None:
+        self.t_byte = t_byte(baud)
         self.paced = paced
         self.busy_until = float("-inf")
 

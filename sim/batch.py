@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from protocols import icd
+
 from .kinematics import StepNoise, arcs, lag, running
 from .scenario import Scenario
 
@@ -78,6 +80,6 @@ class BatchSim:
         self.w = w[..., -1]
         self.k = end
 
-    def encoder_counts(self, counts_per_rev: int = 200) -> np.ndarray:
+    def encoder_counts(self, counts_per_rev: int = icd.COUNTS_PER_REV) -> np.ndarray:
         per = self.wheel_circ / counts_per_rev
         return np.floor(self.phi / per + 1e-9).astype(int)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from protocols import icd
 from protocols.errors import ConfigError
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
@@ -63,7 +64,7 @@ SCHEMA: dict[str, Any] = {
         "wheel_diameter_m": _num(0.0925, "pos"),
         "track_m": _num(0.208, "pos"),
         "top_speed_m_s": _num(0.45, "pos"),
-        "motor_tau_s": _num(0.020, "pos"),
+        "motor_tau_s": _num(0.020, "pos"),  # not ICD: the motors'
         "coast_tau_s": _num(0.060, "pos"),
         "brake_tau_s": _num(0.005, "pos"),
         "deadband": _num(0.04, "frac"),
@@ -86,8 +87,8 @@ SCHEMA: dict[str, Any] = {
         "encoder_quantisation": _bool(True),
     },
     "sensors": {
-        "encoders": {"enabled": _bool(True), "counts_per_rev": F((int,), 200, "pos"),
-                     "can_counts_per_rev": F((int,), 2048, "pos")},
+        "encoders": {"enabled": _bool(True), "counts_per_rev": F((int,), icd.COUNTS_PER_REV, "pos"),
+                     "can_counts_per_rev": F((int,), icd.CAN_COUNTS_PER_REV, "pos")},
         "compass": _sensor(20.0, noise_deg=_num(0.2, "nonneg"), bias_deg=_num(0.0),
                            hard_iron_deg=_num(0.0, "nonneg"), hard_iron_phase_deg=_num(0.0),
                            soft_iron_deg=_num(0.0, "nonneg"), soft_iron_phase_deg=_num(0.0),
@@ -102,7 +103,7 @@ SCHEMA: dict[str, Any] = {
                           depth_noise_per_m2=_num(0.005, "nonneg")),
         "ir": _sensor(25.0, min_range_m=_num(0.10, "pos"), max_range_m=_num(0.80, "pos"),
                       beam_deg=_num(5.0, "pos"), noise_m=_num(0.005, "nonneg"),
-                      noise_rel=_num(0.02, "nonneg")),
+                      noise_rel=_num(0.02, "nonneg")),  # not ICD: 2 % noise
         "sonar": _sensor(10.0, cone_deg=_num(25.0, "pos"), min_range_m=_num(0.15, "pos"),
                          max_range_m=_num(10.7, "pos"), noise_m=_num(0.01, "nonneg"),
                          noise_rel=_num(0.005, "nonneg")),

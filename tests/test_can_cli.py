@@ -26,7 +26,8 @@ def test_run_can_summary_keys_and_bus_log(tmp_path):
     s = json.loads(p.stdout)
     for key in ("goal_reached", "collisions", "time_s", "path_length_m",
                 "final_error_odometry_m", "final_error_ekf_m", "exchange_ms_p50",
-                "exchange_ms_p99", "missed_periods", "checksum_errors", "timeouts", "run_dir"):
+                "exchange_ms_p99", "missed_periods", "wrong_dlc", "unknown_id", "timeouts",
+                "run_dir"):
         assert key in s
     assert s["reason"] == "time limit" and s["collisions"] == 0 and s["path_length_m"] > 0.3
     frames = list(can.LogReader(str(tmp_path / "r" / "bus.log")))

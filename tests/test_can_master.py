@@ -12,13 +12,13 @@ from master.can_master import CanMaster, CanMasterConfig
 from protocols import can as cdb
 from protocols.link import Clock, run
 from sim import load_scenario
-from tools.harness.can_loop import run_can_virtual
+from tools.harness.can_loop import run_can
 
 
 def test_obstacle_run_reaches_the_target_without_collision():
     """Li & Zhang's run: (0, 0, 0) to (0.5, 9) m with boxes across the straight line."""
     sc = load_scenario("adaptive-obstacles")
-    res, rig = run_can_virtual(sc)
+    res, rig = run_can(sc)
     assert res.goal_reached and not rig.sim.collisions
     # the boxes were in the way: the robot left the straight line by more than a box's width
     assert max(abs(x - y / 18) for _, x, y, _ in res.poses) > 0.5
@@ -112,7 +112,7 @@ def test_line_tracking_experiment_as_measured():
     line = Line.through(0.0, 0.0, 0.1, 10.0)
     L = sc.data["robot"]["mass_centre_offset_m"]
     for adaptive in (False, True):
-        res, rig = run_can_virtual(sc, adaptive=adaptive, avoid=False)
+        res, rig = run_can(sc, adaptive=adaptive, avoid=False)
         assert res.goal_reached
         d = [(t, line.distance(x + L * math.cos(th), y + L * math.sin(th)))
              for t, x, y, th in rig.sim.truth]

@@ -22,11 +22,13 @@ def test_the_scan_sees_relative_function_level_and_upward_imports(tmp_path, monk
     (tmp_path / "tools" / "cli" / "__init__.py").write_text("")
     (tmp_path / "master" / "x.py").write_text("def f():\n    from sim import Simulator\n")
     (tmp_path / "tools" / "bench" / "y.py").write_text("from ..cli import main\n")
+    (tmp_path / "tools" / "cli" / "run.py").write_text("from tools.cli.master import main\n")
     (tmp_path / "protocols" / "z.py").write_text("from . import board1\n")
     (tmp_path / "sim" / "w.py").write_text("import protocols.numeric\n")  # downward: fine
     monkeypatch.setattr(layers, "ROOT", tmp_path)
     v = layers.violations()
-    assert len(v) == 2
+    assert len(v) == 3, v
+    assert any("tools.cli.run imports tools.cli.master" in s for s in v)
     assert "master.x imports sim" in v[0] or "master.x imports sim" in v[1]
     assert any("tools.bench.y imports tools.cli" in s for s in v)
     assert ("protocols/z.py", 1, "protocols.z", "protocols.board1") in set(layers.edges())

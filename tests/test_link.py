@@ -8,9 +8,10 @@ import os
 import pytest
 
 from protocols.errors import LinkError
+from protocols.icd import t_byte as byte_time
 from protocols.link import Clock, PtyTransport, SerialTransport, memory_pair, run
 from protocols.link.wire import WirePort
-from protocols.uart import UartRx, UartTx, byte_time
+from protocols.uart import UartRx, UartTx
 
 T = 10 / 9600
 

@@ -8,11 +8,12 @@ in docs/architecture.md and the rules tests/test_layers.py holds.
 The layers, bottom to top: ``protocols`` < ``sim`` < ``firmware_emu`` < ``master`` <
 ``tools``; ``master`` (the PC104 program) knows only the wire, so it imports neither
 ``sim`` nor ``firmware_emu``.  Inside ``tools``: ``tools.report``, ``tools.args`` and
-``tools.process`` <
-``tools.harness`` < ``tools.capture``, ``tools.conform``, ``tools.experiments``,
-``tools.testing`` (the HIL test API), ``tools.view`` < ``tools.bench`` (it measures the
-others) and
-``tools.pytest_plugin`` < ``tools.cli``.
+``tools.process`` < ``tools.harness`` < ``tools.capture``, ``tools.conform``,
+``tools.experiments``, ``tools.testing`` (the HIL test API), ``tools.view`` <
+``tools.bench`` (it measures the others), ``tools.options`` (the options several
+subcommands share) and ``tools.pytest_plugin`` < ``tools.cli``.  Inside ``tools.cli``
+every subcommand's module imports only what is below ``tools.cli``; the dispatch
+(``tools/cli/__init__.py``) imports them.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ FORBIDDEN = {"master": {"sim", "firmware_emu"}}
 TOOLS_LAYER = {"report": 0, "args": 0, "layers": 0, "process": 0, "portcheck": 0,
                "harness": 1, "capture": 2, "conform": 2, "experiments": 2, "testing": 2,
                "view": 2,
-               "bench": 3, "pytest_plugin": 3, "cli": 4}
+               "bench": 3, "pytest_plugin": 3, "options": 3, "cli": 4}
 
 
 def module_name(path: Path) -> str:
@@ -90,6 +91,12 @@ def violations() -> list[str]:
         a, b = src.split(".")[0], tgt.split(".")[0]
         if LAYER[b] > LAYER[a] or b in FORBIDDEN.get(a, ()):
             out.append(f"{path}:{line}: {src} imports {tgt} ({a} is below {b})")
+        elif (src.startswith("tools.cli.") and tgt.startswith("tools.cli.")
+              and src != "tools.cli.__main__"):
+            # one module per subcommand, none taking anything from another: what they share
+            # lives below (tools.options, tools.harness); only the dispatch imports them
+            out.append(f"{path}:{line}: {src} imports {tgt} (a subcommand imports only what "
+                       f"is below tools.cli)")
         elif a == b == "tools":
             sa, sb = (m.split(".")[1] if "." in m else "" for m in (src, tgt))
             if sa and sb and sa != sb and TOOLS_LAYER.get(sb, 9) >= TOOLS_LAYER.get(sa, 9):

@@ -18,7 +18,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from protocols import icd
 from protocols.errors import LinkError
+from protocols.icd import BAUD
 from protocols.link.transport import _cmdline, lock_holders
 
 TIOCGSERIAL = 0x541E
@@ -186,7 +188,7 @@ def vcan_available(modules: str = f"/lib/modules/{os.uname().release}") -> bool:
     return any(root.glob("kernel/drivers/net/can/vcan.ko*"))
 
 
-def loopback(path: str, baud: int = 9600, rounds: int = 20) -> dict[str, Any]:
+def loopback(path: str, baud: int = BAUD, rounds: int = 20) -> dict[str, Any]:
     """With TX wired to RX: the round trip of 1 byte and of a 5-byte frame against their
     wire time, and whether a 20 ms cycle (a 13.0 ms exchange) still fits with the
     overhead measured."""
@@ -195,7 +197,7 @@ def loopback(path: str, baud: int = 9600, rounds: int = 20) -> dict[str, Any]:
 
     import serial
 
-    t_byte = 10 / baud
+    t_byte = icd.t_byte(baud)
     res: dict[str, Any] = {"port": path, "baud": baud}
     with serial.Serial(path, baud, timeout=0.2, exclusive=True) as s:
         s.reset_input_buffer()

@@ -31,6 +31,7 @@ from ..capture import (
     encode_shb,
 )
 from ..errors import ConfigError
+from ..icd import BAUD
 from ..uart import UartTx
 from .transport import Chunk, Transport
 
@@ -119,7 +120,7 @@ class CapturingTransport(Transport):
     """The master's side of a port, every byte recorded on its way."""
 
     def __init__(self, inner: Transport, capture: CaptureFile, port: str,
-                 baud: int = 9600) -> None:
+                 baud: int = BAUD) -> None:
         super().__init__()
         self.inner = inner
         self.capture = capture

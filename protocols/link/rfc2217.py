@@ -21,6 +21,7 @@ import serial
 import serial.rfc2217
 
 from ..errors import ConfigError
+from ..icd import BAUD
 
 
 class _PtySerial(serial.Serial):
@@ -95,7 +96,7 @@ class _Bridge:
 
 
 class Rfc2217Server:
-    def __init__(self, device: str, host: str, port: int, baud: int = 9600,
+    def __init__(self, device: str, host: str, port: int, baud: int = BAUD,
                  log: Callable[[str], None] = lambda _m: None) -> None:
         self.device, self.host, self.port, self.baud, self.log = device, host, port, baud, log
         self._sock: socket.socket | None = None

@@ -22,6 +22,7 @@ from typing import Any
 import serial
 
 from ..errors import LinkError, PortBusy
+from ..icd import BAUD
 
 Chunk = tuple[bytes, float]
 
@@ -161,7 +162,7 @@ class PtyTransport(Transport):
 
     paced = True
 
-    def __init__(self, baud: int = 9600) -> None:
+    def __init__(self, baud: int = BAUD) -> None:
         """The line starts at ``baud`` (a new pty is at 38400): a program that opens it and
         sets no rate is at the board's, as on a serial port that was left at it."""
         super().__init__()
@@ -255,7 +256,7 @@ def _is_real_uart(path: str) -> bool:
 class SerialTransport(Transport):
     """Any pyserial port: a device path (pty or /dev/ttyS*) or a URL (loop://, socket://, ...)."""
 
-    def __init__(self, url: str, baud: int = 9600, paced: bool | None = None) -> None:
+    def __init__(self, url: str, baud: int = BAUD, paced: bool | None = None) -> None:
         super().__init__()
         self.name = url
         try:

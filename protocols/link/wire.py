@@ -15,13 +15,14 @@ import itertools
 import time
 from collections.abc import Callable
 
+from ..icd import BAUD
 from ..uart import Adapter, UartRx, UartTx, resample
 from .clock import Clock
 from .transport import Transport
 
 
 class WirePort:
-    def __init__(self, transport: Transport, baud: int = 9600, paced: bool | None = None,
+    def __init__(self, transport: Transport, baud: int = BAUD, paced: bool | None = None,
                  clock: Clock | None = None, coalesce: bool = False,
                  adapter: Adapter | None = None) -> None:
         """``coalesce``: write each reply in one piece when its last byte completes, instead

@@ -15,7 +15,7 @@ import sys
 import time
 
 from master.program import MasterConfig
-from protocols.icd import PERIOD_S
+from protocols.icd import BAUD, PERIOD_S
 from protocols.link import run as run_loop
 from protocols.link.clock import try_realtime_priority
 from tools.harness.ports import run_master
@@ -30,7 +30,7 @@ def cycles(n: int, sequential: bool) -> dict:
         from master.kernels import use_plain_kernels
         use_plain_kernels()  # as hil master runs
         cpu0, w0 = time.process_time(), time.monotonic()
-        res = run_loop(lambda: run_master(cfg, rig.info["com1"], rig.info["com2"], None, 9600))
+        res = run_loop(lambda: run_master(cfg, rig.info["com1"], rig.info["com2"], None, BAUD))
         share = (time.process_time() - cpu0) / (time.monotonic() - w0)
     period = [(b - a) * 1000 for a, b in zip(res.sent_t, res.sent_t[1:], strict=False)]
     return {"com1": res.com1, "com2": res.com2, "missed": res.missed_periods,
@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from tools.bench import emit_bench
     fifo = try_realtime_priority()
     if not args.json:
-        print(f"running {args.cycles} concurrent cycles ({args.cycles * 0.02:.0f} s) ...",
+        print(f"running {args.cycles} concurrent cycles ({args.cycles * PERIOD_S:.0f} s) ...",
               file=sys.stderr)
     conc = cycles(args.cycles, False)
     seq: dict = {"cycle_p50": float("nan"), "missed": None}

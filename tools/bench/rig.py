@@ -11,11 +11,12 @@ import termios
 import time
 import tty
 
+from protocols import board1, icd
 from tools.bench import emit_bench
 from tools.harness.rigproc import RigChild
 from tools.report import quantile, table
 
-STOP = bytes.fromhex("a5 00 00 00 5b")
+STOP = board1.Command.stop(0).encode()
 
 
 def _open(path: str) -> int:
@@ -31,11 +32,11 @@ def poll(com1: str, com2: str, seconds: float, progress: bool, busy: bool = True
     f1, f2 = _open(com1), _open(com2)
     out: dict[str, list[float]] = {"ex1": [], "ex2": [], "spacing": [], "turn1": [],
                                    "turn2": []}
-    T = 10 / 9600
+    T = icd.t_byte()
     t0 = time.monotonic()
-    n = int(seconds * 50)
+    n = int(seconds / icd.PERIOD_S)
     for k in range(n):
-        t_k = t0 + k * 0.02
+        t_k = t0 + k * icd.PERIOD_S
         while time.monotonic() < t_k:
             time.sleep(max(0.0, t_k - time.monotonic() - 0.001))
         for fd in (f1, f2):  # a reply that came after its window is not this cycle's
@@ -49,10 +50,12 @@ def poll(com1: str, com2: str, seconds: float, progress: bool, busy: bool = True
         os.write(f1, STOP)
         os.write(f2, b"A")
         got: dict[int, list[float]] = {f1: [], f2: []}
-        want = {f1: 7, f2: 9}
-        while time.monotonic() < t_req + 0.02 and any(len(got[f]) < want[f] for f in got):
+        want = {f1: icd.REPLY_LEN, f2: icd.BOARD2_REPLY_LEN["all"]}
+        end = t_req + icd.REPLY_DEADLINE_S
+        while time.monotonic() < end and any(len(got[f]) < want[f] for f in got):
             if not busy:
-                select.select([f for f in got if len(got[f]) < want[f]], [], [], 0.02)
+                select.select([f for f in got if len(got[f]) < want[f]], [], [],
+                              icd.REPLY_DEADLINE_S)
             for fd in (f1, f2):
                 if len(got[fd]) < want[fd]:
                     try:
@@ -63,10 +66,10 @@ def poll(com1: str, com2: str, seconds: float, progress: bool, busy: bool = True
                     got[fd] += [now] * len(data)
         if len(got[f1]) == 7:
             out["ex1"].append((got[f1][-1] - t_req) * 1000)
-            out["turn1"].append((got[f1][0] - t_req - 6 * T) * 1000)
+            out["turn1"].append((got[f1][0] - t_req - (icd.COMMAND_LEN + 1) * T) * 1000)
         if len(got[f2]) == 9:
             out["ex2"].append((got[f2][-1] - t_req) * 1000)
-            out["turn2"].append((got[f2][0] - t_req - 2 * T) * 1000)
+            out["turn2"].append((got[f2][0] - t_req - 2 * T) * 1000)  # 'A', then the first byte
         for st in got.values():
             out["spacing"] += [(b - a) * 1000 for a, b in zip(st, st[1:], strict=False)]
         if progress and k % 250 == 0:

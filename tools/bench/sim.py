@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from protocols.icd import PERIOD_S
 from sim import Simulator, load_scenario
 from sim.batch import BatchSim
 from sim.simulator import WheelInput
@@ -30,7 +31,7 @@ def single(seconds: float, segment_s: float, engine: str = "numpy") -> float:
 def batch(n_robots: int, steps: int) -> tuple[float, float]:
     sc = load_scenario("default")
     b = BatchSim(sc, list(range(n_robots)))
-    b.set_targets(np.full((n_robots, 2), 0.3), np.full((n_robots, 2), 0.02))
+    b.set_targets(np.full((n_robots, 2), 0.3), np.full((n_robots, 2), 0.02))  # not ICD: motor tau
     w = time.perf_counter()
     for _ in range(steps // 20):
         b.step(20)
@@ -44,7 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    ctrl = single(args.seconds, 0.02)
+    ctrl = single(args.seconds, PERIOD_S)  # inputs every control period
     long = single(args.seconds, 1.0)
     # the rig's workload: two board requests per 20 ms cycle, a segment of ~10 steps each
     short_np = single(args.seconds / 4, 0.01)

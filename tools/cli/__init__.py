@@ -24,6 +24,8 @@ COMMANDS = {"bench": "tools.cli.bench", "rig": "tools.cli.rig", "master": "tools
             "replay": "tools.cli.replay", "ports": "tools.cli.ports", "view": "tools.cli.view",
             "export": "tools.cli.view"}
 SUBCOMMANDS = list(dict.fromkeys(COMMANDS.values()))
+#: ``hil run --can``, ``hil rig --can``, ``hil master --can``: tools.cli.can's run_main, ...
+CAN_COMMANDS = ("run", "rig", "master")
 
 
 class UsageError(Exception):
@@ -68,8 +70,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:  # Ctrl-C while the command's modules load: nothing ran yet
         return 130
+    func = args.func
+    if args.command in CAN_COMMANDS and getattr(args, "can", False):  # the CAN platform's
+        func = getattr(importlib.import_module("tools.cli.can"), f"{args.command}_main")
     try:
-        return int(args.func(args) or 0)
+        return int(func(args) or 0)
     except KeyboardInterrupt:
         return 130
     except (ConfigError, UsageError, PortBusy) as e:  # a port in use: stop the other user

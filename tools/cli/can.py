@@ -14,9 +14,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import csv
 import json
-import math
 import os
 import signal
 import subprocess
@@ -33,8 +31,9 @@ from protocols.errors import ConfigError
 from protocols.link import run as run_loop
 from protocols.link.canbus import PythonCanPort
 from sim import load_scenario
+from tools.harness.can_loop import run_can
+from tools.harness.runfolder import new_run_folder, write_can_folder
 from tools.process import prompt_gil
-from tools.report import quantile
 
 
 def _check_log(path: str | None) -> None:
@@ -146,6 +145,9 @@ def master_main(args: argparse.Namespace) -> int:
 
 
 def run_main(args: argparse.Namespace) -> int:
+    if args.sensor:
+        raise ConfigError("--sensor sets the serial robot's compass and position sensor "
+                          "(the EKF's R); the CAN platform has neither")
     prompt_gil()
     _check_log(args.can_log)
     scenario = load_scenario(args.scenario if args.scenario != "default"
@@ -157,33 +159,13 @@ def run_main(args: argparse.Namespace) -> int:
     if view_mode:
         from tools.view.live import check_mode
         check_mode(view_mode)
-    from tools.harness.runfolder import new_run_folder
     out = new_run_folder(args.out, f"can-{scenario.name}")
     (out / "scenario.txt").write_text(str(Path(scenario.source).resolve()) + "\n")
-    g = scenario.data["goal"]
     limit = args.time_limit or scenario.data["scenario"]["duration_s"]
     log = args.can_log or str(out / "bus.log")
     if not args.json:
         print(f"hil run --can: scenario {scenario.name} on {args.interface}:{args.channel}, "
               f"run folder {out}", file=sys.stderr)
-
-    async def main() -> tuple[Any, Any]:
-        rig = CanRig(CanRigConfig(scenario, seed=args.seed, bus=args.interface,
-                                  channel=args.channel, log=log))
-        await rig.start()
-        try:
-            ln = scenario.data.get("line")
-            m = CanMaster(master_config((g["x_m"], g["y_m"]), g["tolerance_m"], limit, args,
-                                        lambda s: print(f"hil run: {s}", file=sys.stderr),
-                                        (*ln["from_m"], *ln["to_m"]) if ln else None),
-                          rig.port("PC104"))
-            res = await m.run()
-            assert rig.sim is not None
-            rig.sim.advance_to(rig.clock.now() - rig.t0)
-            return res, rig
-        finally:
-            await rig.stop()
-
     view = None
     if view_mode:
         if args.can_log:
@@ -194,44 +176,19 @@ def run_main(args: argparse.Namespace) -> int:
         if view.url and not args.json:
             print(f"hil run --can: viewer: {view.url}", file=sys.stderr, flush=True)
     try:
-        res, rig = run_loop(main)
+        res, rig = run_can(scenario, seed=args.seed, virtual=False, bus=args.interface,
+                           channel=args.channel, bus_log=log, time_limit_s=limit,
+                           adaptive=not args.non_adaptive,
+                           log=lambda s: print(f"hil run: {s}", file=sys.stderr))
     except BaseException:
         if view is not None:
             view.stop()
         raise
-    sim = rig.sim
-    truth = sim.truth
-    with (out / "truth.csv").open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["t_s", "x_m", "y_m", "theta_rad"])
-        w.writerows(truth)
-    with (out / "telemetry.csv").open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["t_s", "nav_x_m", "nav_y_m", "nav_theta_rad"])
-        w.writerows(res.poses)
-    tx, ty, _ = sim.pose()
-    cx, cy = sim.point_c()  # the goal is judged at C, as the paper defines it
-    nav = res.poses[-1] if res.poses else (0, float("nan"), float("nan"), 0)
+    summary, tracks = write_can_folder(out, scenario, res, rig, log)
     from tools.experiments.plot import trajectory_png
-    trajectory_png(str(out / "trajectory.png"), scenario, [(x, y) for _, x, y, _ in truth],
-                   [(x, y) for _, x, y, _ in res.poses], [],
-                   [(c.x_m, c.y_m) for c in sim.collisions],
+    trajectory_png(str(out / "trajectory.png"), scenario, tracks.truth, tracks.odometry, [],
+                   tracks.collisions,
                    f"{scenario.name} (CAN): {res.reason} in {res.time_s:.1f} s")
-    summary = {
-        "scenario": scenario.name, "goal_reached": res.goal_reached, "reason": res.reason,
-        "collisions": len(sim.collisions), "time_s": round(res.time_s, 3),
-        "path_length_m": round(sim.path_length_m, 4),
-        "final_goal_distance_m": round(math.hypot(cx - g["x_m"], cy - g["y_m"]), 4),
-        "final_error_odometry_m": round(math.hypot(nav[1] - tx, nav[2] - ty), 4),
-        "final_error_ekf_m": None,  # the CAN master uses the navigation module's pose
-        "exchange_ms_p50": None, "exchange_ms_p99": None,  # no serial exchanges on CAN
-        "missed_periods": res.missed_periods,
-        "checksum_errors": res.wrong_dlc + res.unknown_id, "timeouts": len(res.lost_nodes),
-        "reaction_ms_p50": round(quantile(res.reaction_ms, 0.5), 3) if res.reaction_ms
-        else None,
-        "line_distance_max_m": round(max((d for _, d in res.z_distance_m), default=0.0), 4),
-        "bus_log": log, "run_dir": str(out),
-    }
     if view is not None and view_mode != "web":
         rec = view.stop()
         summary["recording"] = str(rec) if rec else None
@@ -243,7 +200,8 @@ def run_main(args: argparse.Namespace) -> int:
               f"{summary['path_length_m']:.2f} m, {summary['collisions']} collisions, "
               f"{summary['final_goal_distance_m'] * 100:.1f} cm from the target (truth)")
         print(f"navigation module error at the end {summary['final_error_odometry_m'] * 1000:.1f}"
-              f" mm; bad frames {summary['checksum_errors']}; SONAR to DRIVE_CMD p50 "
+              f" mm; frames of a wrong length {summary['wrong_dlc']}, of an unknown id "
+              f"{summary['unknown_id']}; SONAR to DRIVE_CMD p50 "
               f"{summary['reaction_ms_p50']} ms; bus log {log}")
         print(f"run folder: {out}")
     if view is not None and view_mode == "web":

@@ -7,6 +7,7 @@ import functools
 import sys
 
 from protocols.errors import ConfigError, LinkError
+from protocols.icd import BAUD
 from tools.args import positive_int
 
 
@@ -15,7 +16,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                        "against the ICD")
     p.add_argument("--com1", help="board I port or URL (default: start a rig)")
     p.add_argument("--com2", help="board II port or URL")
-    p.add_argument("--baud", type=positive_int, default=9600)
+    p.add_argument("--baud", type=positive_int, default=BAUD)
     p.add_argument("--junit", metavar="FILE", help="also write a JUnit XML report")
     p.add_argument("--only", action="append", metavar="ID", help="run clauses with this prefix")
     p.add_argument("--list", action="store_true", help="list the clauses and exit")

@@ -7,6 +7,7 @@ import json
 import sys
 
 from protocols.errors import ConfigError
+from protocols.icd import BAUD
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -17,7 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--loopback", action="store_true",
                    help="with TX wired to RX: measure the round trip of 1 byte and of a "
                         "5-byte frame against the wire, and whether a 20 ms cycle fits")
-    p.add_argument("--baud", type=int, default=9600, help="for --loopback (default 9600)")
+    p.add_argument("--baud", type=int, default=BAUD, help="for --loopback (default 9600)")
     p.add_argument("--can", action="store_true", help="list CAN interfaces instead")
     p.set_defaults(func=main)
 

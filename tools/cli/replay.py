@@ -24,12 +24,13 @@ from typing import Any
 from firmware_emu.replay import ReplayRunner, exchanges, replay_can
 from protocols.capture import CaptureError, read_pcapng
 from protocols.errors import ConfigError, LinkError
+from protocols.icd import BAUD
 from protocols.link import PtyTransport, SerialTransport, run
 from protocols.link.clock import cancel_and_wait, try_realtime_priority
 from protocols.link.transport import Transport
 from protocols.link.wire import WirePort
 from tools.args import positive_int
-from tools.cli.links import check_links_dir, make_links, remove_links
+from tools.harness.links import check_links_dir, make_links, remove_links
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -39,7 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--com1", metavar="PORT", help="serve COM1 on this tty or URL (default: pty)")
     p.add_argument("--com2", metavar="PORT", help="serve COM2 on this tty or URL (default: pty)")
     p.add_argument("--links", metavar="DIR", help="create DIR/com1 and DIR/com2 links")
-    p.add_argument("--baud", type=positive_int, default=9600)
+    p.add_argument("--baud", type=positive_int, default=BAUD)
     p.add_argument("--can", action="store_true", help="replay a CAN bus log")
     p.add_argument("--interface", default="virtual", help="with --can: python-can interface")
     p.add_argument("--channel", default="hil", help="with --can: python-can channel")

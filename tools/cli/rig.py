@@ -11,58 +11,15 @@ import os
 import signal
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from firmware_emu.faults import parse_fault_specs
-from firmware_emu.rig import Rig, RigConfig
-from protocols import icd
 from protocols.errors import ConfigError
-from protocols.link import run
-from protocols.link.clock import try_realtime_priority
-from protocols.link.rfc2217 import Rfc2217Server
-from sim import load_scenario
 from tools.args import nonneg_float, positive_int
-from tools.cli.links import check_links_dir, make_links, remove_links
+from tools.harness.links import check_links_dir, make_links, remove_links
+from tools.options import add_can_arguments, add_rig_arguments, port_number, rig_config
 
-
-def adapter_spec(text: str) -> str:
-    from protocols.uart import parse_adapter
-    try:
-        parse_adapter(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return text
-
-
-def fw_latency(text: str) -> tuple[float, float]:
-    parts = text.split(",")
-    try:
-        vals = [float(p) for p in parts]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected MS or MS1,MS2, got {text!r}") from None
-    if len(vals) == 1:
-        vals = vals * 2
-    if len(vals) != 2 or not all(0 <= v < 1000 for v in vals):
-        raise argparse.ArgumentTypeError(f"expected MS or MS1,MS2 (0 to 1000 ms), got {text!r}")
-    return vals[0] / 1000, vals[1] / 1000
-
-
-def add_rig_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default="default", help="shipped scenario name or TOML file")
-    p.add_argument("--seed", type=int, default=None, help="simulator seed (default: scenario's)")
-    p.add_argument("--baud", type=positive_int, default=9600, help="baud rate (default 9600)")
-    default = f"{icd.FW_LATENCY_BOARD1_S * 1000:g},{icd.FW_LATENCY_BOARD2_S * 1000:g}"
-    p.add_argument("--fw-latency-ms", type=fw_latency, default=default, metavar="MS[,MS2]",
-                   help=f"firmware turnaround, board I[,board II] (default {default})")
-    p.add_argument("--fault", action="append", default=[], metavar="comN:KEY=VALUE",
-                   help="inject a fault (repeatable): drop=P flip=P garbage=P split=P[@MS] "
-                        "delay=P[@MS] freeze=S+D hdg_invalid=S+D pos_lost=S+D")
-    p.add_argument("--fault-seed", type=int, default=0, help="seed of the fault injector")
-    p.add_argument("--adapter", type=adapter_spec, default="none", metavar="NAME[:OPT=V]",
-                   help="what sits between the boards and the master: none (a 16550A; "
-                        "none:trigger=8 as Linux sets it), ftdi (latency timer 16 ms; "
-                        "ftdi:latency=1); docs/protocol.md, Adapters")
-    p.add_argument("--fault-log", metavar="FILE", help="write every injected fault as JSON lines")
+if TYPE_CHECKING:
+    from firmware_emu.rig import RigConfig
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -91,7 +48,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--accept-bad-checksum", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--duration", type=nonneg_float, default=0.0,
                    help="stop after this many seconds (default: until SIGINT/SIGTERM)")
-    from tools.cli.can_args import add_can_arguments
     add_can_arguments(p)
     p.add_argument("--remote", type=positive_int, metavar="PORT",
                    help="with --can: serve the bus over python-can-remote on this port")
@@ -100,36 +56,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def port_number(text: str) -> int:
-    try:
-        v = int(text, 10)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a TCP port: {text!r}") from None
-    if not 0 <= v <= 65534:
-        raise argparse.ArgumentTypeError(f"a TCP port base is 0 to 65534, got {text!r}")
-    return v
-
-
-def rig_config(args: argparse.Namespace, **extra) -> RigConfig:
-    """Validate everything before anything starts (ConfigError -> exit 2)."""
-    scenario = load_scenario(args.scenario)
-    faults = parse_fault_specs(args.fault)
-    log = None
-    if getattr(args, "fault_log", None):
-        try:
-            log = open(args.fault_log, "w")  # noqa: SIM115
-        except OSError as e:
-            raise ConfigError(f"--fault-log {args.fault_log}: {e.strerror}") from None
-    from protocols.uart import parse_adapter
-    return RigConfig(scenario=scenario, seed=args.seed, baud=args.baud,
-                     fw_latency_s=args.fw_latency_ms, faults=faults, fault_seed=args.fault_seed,
-                     fault_log=log, adapter=parse_adapter(args.adapter), **extra)
-
-
 def main(args: argparse.Namespace) -> int:
-    if args.can:
-        from tools.cli.can import rig_main
-        return rig_main(args)
+    from protocols.link import run
+    from protocols.link.clock import try_realtime_priority
+
     if args.links:
         check_links_dir(args.links)
     folder = None
@@ -194,6 +124,9 @@ def _on_parent_gone(stop: asyncio.Event) -> None:
 async def serve(cfg: RigConfig, links: str | None, duration: float,
                 rfc2217: tuple[str, int] | None = None, exit_with_parent: bool = False
                 ) -> int:
+    from firmware_emu.rig import Rig
+    from protocols.link.rfc2217 import Rfc2217Server
+
     rig = Rig(cfg)
     await rig.start()
     gc.collect()

@@ -11,28 +11,26 @@ import signal
 import sys
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from master.program import MasterError
 from protocols.errors import ConfigError
-from protocols.link import run as run_loop
-from protocols.link.clock import try_realtime_priority
-from sim import Scenario
 from tools.args import nonneg_float
-from tools.cli.master import (
+from tools.harness.rigproc import RigChild, RigError
+from tools.options import (
     EXIT_STATUSES,
+    add_can_arguments,
     add_master_arguments,
+    add_rig_arguments,
     exit_status,
     open_telemetry,
     refuse_ir_controller,
+    rig_config,
     sensor_specs,
 )
-from tools.cli.rig import add_rig_arguments, rig_config
-from tools.harness.config import master_config_for
-from tools.harness.ports import run_master, stop_frame
-from tools.harness.rigproc import RigChild, RigError
-from tools.harness.runfolder import Tracks, new_run_folder, summarise, summary_text
-from tools.report import LiveLine
+
+if TYPE_CHECKING:
+    from sim import Scenario
+    from tools.harness.runfolder import Tracks
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -44,7 +42,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="seconds (default: the scenario's duration_s)")
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/<time>-<scenario>)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    from tools.cli.can_args import add_can_arguments
     add_can_arguments(p)
     p.add_argument("--non-adaptive", action="store_true",
                    help="with --can: the nominal line-tracking law instead of the adaptive one")
@@ -54,12 +51,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def main(args: argparse.Namespace) -> int:
     """Exit status: 0 at the goal, 1 on a runtime failure, 2 on a usage error, 3 at the
     time limit (130 when stopped by SIGINT); the summary is printed however it ends."""
-    if args.can:
-        if args.sensor:
-            raise ConfigError("--sensor sets the serial robot's compass and position sensor "
-                              "(the EKF's R); the CAN platform has neither")
-        from tools.cli.can import run_main
-        return run_main(args)
+    from master.program import MasterError
+    from protocols.link import run as run_loop
+    from protocols.link.clock import try_realtime_priority
+    from tools.harness.config import master_config_for
+    from tools.harness.ports import run_master
+    from tools.harness.runfolder import new_run_folder, summarise, summary_text
+    from tools.report import LiveLine
+
     refuse_ir_controller(args.controller)
     sensors = sensor_specs(args)  # a mistake in --sensor is said before a port opens
     cfg_rig = rig_config(args)  # validates scenario, faults (exit 2 before anything starts)
@@ -182,6 +181,9 @@ class _Progress:
 def _stop_after_interrupt(rig: RigChild, baud: int) -> bool:
     """Ctrl-C before the master ran: the rig is given a few seconds to come up, and board I
     gets a stop frame, as it would from a master that had started."""
+    from protocols.link import run as run_loop
+    from tools.harness.ports import stop_frame
+
     try:
         info = rig.wait_ready(timeout=10.0)
     except RigError:

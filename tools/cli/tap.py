@@ -23,19 +23,20 @@ from typing import Any
 
 from protocols.capture import Packet, format_packet
 from protocols.errors import ConfigError, LinkError
+from protocols.icd import BAUD
 from protocols.link import PtyTransport, SerialTransport, run
 from protocols.link.capture import CaptureFile
 from protocols.link.clock import cancel_and_wait, try_realtime_priority
 from tools.args import nonneg_float, positive_int
 from tools.capture.tap import StatusLine, TapError, TapPort
-from tools.cli.links import check_links_dir, make_links, remove_links
+from tools.harness.links import check_links_dir, make_links, remove_links
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tap", help="man in the middle: pass a master's traffic through, decoded")
     p.add_argument("--com1", metavar="PORT", help="board I's port (pty path, tty or URL)")
     p.add_argument("--com2", metavar="PORT", help="board II's port")
-    p.add_argument("--baud", type=positive_int, default=9600)
+    p.add_argument("--baud", type=positive_int, default=BAUD)
     p.add_argument("--raw", action="store_true", help="frames as hex instead of fields")
     p.add_argument("--quiet", action="store_true", help="no frame lines, only the status")
     p.add_argument("--pcap", metavar="FILE", help="capture everything to a pcapng file")

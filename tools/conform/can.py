@@ -19,11 +19,12 @@ import numpy as np
 
 from protocols import can as cdb
 from protocols import icd
+from protocols.numeric import unwrap16
 from tools.conform.serial import Outcome
 
 NODE_FRAMES = ("DRIVE_FB", "NAV_POSE", "NAV_RATE", "SONAR_A", "SONAR_B", "HEARTBEAT_DRIVE",
                "HEARTBEAT_NAV", "HEARTBEAT_SONAR")
-PERIOD_TOL = 0.02  # median period within 2 % (measured here: 0.1 % on the virtual bus)
+PERIOD_TOL = 0.02  # not ICD: median period within 2 % (measured here: 0.1 % on the virtual bus)
 JITTER_SHARE = 0.25  # p99 |interval - period| under a quarter period: a frame nearer the
 # next slot than its own would be ambiguous (measured here at 20 ms: 0.5-3.4 ms, and 6.2
 # ms once with the whole test suite running beside it, hence the second measurement)
@@ -69,7 +70,7 @@ class CanClient:
         def tick(elapsed: float) -> None:
             if elapsed >= nxt[0]:
                 self.drive(speed_mm_s, enable)
-                nxt[0] += 0.020
+                nxt[0] += icd.CAN_PERIOD_S["DRIVE_CMD"]
         return self.collect(seconds, tick)
 
     def name(self, m: can.Message) -> str | None:
@@ -194,9 +195,8 @@ def drive_cmd(c: CanClient) -> tuple[bool, str, str, str]:
 def forward_counts(c: CanClient) -> tuple[bool, str, str, str]:
     msgs = c.driving(0.5, 200)
     fb = [c.decode(m) for m in c.of(msgs, "DRIVE_FB")]
-    dl = (fb[-1]["left_count"] - fb[0]["left_count"]) % 65536 if fb else 0
-    dr = (fb[-1]["right_count"] - fb[0]["right_count"]) % 65536 if fb else 0
-    dl, dr = (d - 65536 if d >= 32768 else d for d in (dl, dr))
+    dl = unwrap16(fb[0]["left_count"], fb[-1]["left_count"]) if fb else 0
+    dr = unwrap16(fb[0]["right_count"], fb[-1]["right_count"]) if fb else 0
     return dl > 20 and dr > 20, f"left +{dl}, right +{dr} counts in 0.5 s", \
         "both counts grow driving forward", ""
 

@@ -85,7 +85,7 @@ SCRIPT = (
     Step("late", 3.7, 0.4, "board I's replies complete 26 ms after the command, for 0.4 s"),
     Step("com2down", 5.0, 0.4, "board II silent for 0.4 s"),
     Step("com1down", 6.4, 0.4, "board I silent for 0.4 s"),
-    Step("wdt", 7.8, 0.02, "WDT set in one reply of board I"),
+    Step("wdt", 7.8, 0.02, "WDT set in one reply of board I"),  # not ICD: a step
     Step("hdg_invalid", 8.6, 1.0, "HDG_INVALID for 1.0 s"),
     Step("pos_lost", 9.9, 1.0, "POS_LOST for 1.0 s"),
 )
@@ -236,7 +236,7 @@ def _drive_session(s: Session, rig: LiveRig, proc: MasterProcess | None, opt: Op
     else:  # board-dies
         end = t0 + 0.5
     while time.monotonic() < end and (proc is None or proc.running()):
-        time.sleep(0.02)
+        time.sleep(0.02)  # not ICD: a poll
     if proc is not None and not proc.running():
         return
     if s.name == "board-dies":
@@ -321,7 +321,8 @@ def period(s: Session) -> Verdict:
 
 def concurrency(s: Session) -> Verdict:
     cmds = _main_span(s)
-    reqs = [r.t_first for r in s.com2.between(cmds[0].t_first - 0.02, cmds[-1].t + 0.02)]
+    reqs = [r.t_first for r in s.com2.between(cmds[0].t_first - icd.PERIOD_S,
+                                                 cmds[-1].t + icd.PERIOD_S)]
     lags = []
     for c in cmds:
         near = [r - c.t_first for r in reqs if abs(r - c.t_first) < 0.015]

@@ -28,7 +28,7 @@ from protocols.numeric import unwrap16
 
 # -- budgets (seconds), with the tolerances measured on the dev machine -------------------
 LATENCY_TOL_S = 0.0005  # pty + reader latency on top of the contract (measured 0.2-0.3 ms)
-SPACING_TOL = 0.02  # median byte spacing within 2 % of T_byte (measured 0.1-0.6 % at 9600)
+SPACING_TOL = 0.02  # not ICD: median byte spacing within 2 % of T_byte (measured 0.1-0.6 % at 9600)
 SPACING_JITTER_S = 15e-6  # ...or 15 us, whichever is larger: the jitter is absolute (at
 # 19200 baud the median came out up to 2.0 % short on the dev machine)
 TURNAROUND_LIMIT_S = 0.0010  # ICD 1: the contract limit
@@ -125,7 +125,7 @@ class Conformance:
 
     @property
     def T(self) -> float:  # noqa: N802
-        return 10 / self.baud
+        return icd.t_byte(self.baud)
 
     def next_seq(self) -> int:
         self.seq = (self.seq + 1) & 15
@@ -266,7 +266,7 @@ def resync(c: Conformance):
     junk = bytes([0x13, 0x00, 0xA5, 0x77])  # a stray SYNC whose candidate fails
     raw, _, _ = c.com1.exchange(junk + bytes([0xA5]) + good, 7, 0.05)
     rep = parse1(raw)
-    extra = c.com1.drain(0.02)
+    extra = c.com1.drain(icd.REPLY_DEADLINE_S)
     ok = rep.seq == good[1] >> 4 and extra == b""
     return ok, f"reply SEQ {rep.seq} after garbage, extra bytes {extra.hex(' ') or 'none'}", \
         "the good frame answered exactly once", ""

@@ -136,12 +136,12 @@ def run_serial(case: Case) -> dict[str, Any]:
 
 def run_can(case: Case) -> dict[str, Any]:
     from master.adaptive import Line
-    from tools.harness.can_loop import run_can_virtual
+    from tools.harness.can_loop import run_can
 
     sc = _scenario(case)
     opts = dict(case.options)
     w0 = time.perf_counter()
-    res, rig = run_can_virtual(sc, seed=case.seed, virtual=not case.real_time, **opts)
+    res, rig = run_can(sc, seed=case.seed, virtual=not case.real_time, **opts)
     wall = time.perf_counter() - w0
     assert rig.sim is not None
     truth = np.array(rig.sim.truth)

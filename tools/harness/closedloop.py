@@ -13,8 +13,9 @@ from typing import Any
 
 from firmware_emu.faults import PortFaults
 from firmware_emu.rig import Rig, RigConfig
-from master.controllers import CONTROLLERS, RobotParams
+from master.controllers import CONTROLLERS
 from master.program import Master, MasterResult
+from master.robot import RobotParams
 from protocols.link import SerialTransport, run
 from protocols.link.transport import Transport
 from sim import Scenario

@@ -334,3 +334,44 @@ def summary_text(s: dict[str, Any]) -> list[str]:
         f"{mm(s['max_odometry_step_m'])} a period",
         f"run folder: {s['run_dir']} (telemetry.csv, truth.csv, trajectory.png)",
     ]
+
+
+# -- the CAN platform's run (hil run --can) ---------------------------------------------------
+def write_can_folder(out: Path, scenario: Any, res: Any, rig: Any, bus_log: str
+                     ) -> tuple[dict[str, Any], Tracks]:
+    """truth.csv and telemetry.csv (the navigation module's NAV_POSE) of a CAN run, and its
+    summary.  CAN frames carry a CRC the controller checks in hardware: what reaches the
+    master wrong is a frame of a length its id does not have (``wrong_dlc``) or an id the
+    DBC does not know (``unknown_id``)."""
+    sim = rig.sim
+    with (out / "truth.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t_s", "x_m", "y_m", "theta_rad"])
+        w.writerows(sim.truth)
+    with (out / "telemetry.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t_s", "nav_x_m", "nav_y_m", "nav_theta_rad"])
+        w.writerows(res.poses)
+    tx, ty, _ = sim.pose()
+    cx, cy = sim.point_c()  # the goal is judged at C, as the paper defines it
+    g = scenario.data["goal"]
+    nav = res.poses[-1] if res.poses else (0, float("nan"), float("nan"), 0)
+    summary = {
+        "scenario": scenario.name, "goal_reached": res.goal_reached, "reason": res.reason,
+        "collisions": len(sim.collisions), "time_s": round(res.time_s, 3),
+        "path_length_m": round(sim.path_length_m, 4),
+        "final_goal_distance_m": round(math.hypot(cx - g["x_m"], cy - g["y_m"]), 4),
+        "final_error_odometry_m": _r(math.hypot(nav[1] - tx, nav[2] - ty)),
+        "final_error_ekf_m": None,  # the CAN master uses the navigation module's pose
+        "exchange_ms_p50": None, "exchange_ms_p99": None,  # no serial exchanges on CAN
+        "missed_periods": res.missed_periods,
+        "wrong_dlc": res.wrong_dlc, "unknown_id": res.unknown_id,
+        "timeouts": len(res.lost_nodes),
+        "reaction_ms_p50": round(quantile(res.reaction_ms, 0.5), 3) if res.reaction_ms
+        else None,
+        "line_distance_max_m": round(max((d for _, d in res.z_distance_m), default=0.0), 4),
+        "bus_log": bus_log, "run_dir": str(out),
+    }
+    tracks = Tracks([(x, y) for _, x, y, _ in sim.truth], [(x, y) for _, x, y, _ in res.poses],
+                    [], [(c.x_m, c.y_m) for c in sim.collisions])
+    return summary, tracks

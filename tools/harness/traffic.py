@@ -29,6 +29,7 @@ from typing import Any
 
 from protocols import board1, board2, icd
 from protocols.events import FrameReceived
+from protocols.icd import BAUD
 
 REQUESTS = {board2.REQ_ALL: "A", board2.REQ_HEADING: "H", board2.REQ_POSITION: "P",
             board2.REQ_ZERO: "Z", board2.REQ_VERSION: "V"}
@@ -79,7 +80,7 @@ def drives(cmd: board1.Command) -> bool:
 
 class PortLog:
     def __init__(self, name: str, now: Callable[[], float] = time.monotonic,
-                 baud: int = 9600) -> None:
+                 baud: int = BAUD) -> None:
         self.name = name  # "com1" | "com2"
         self.path = ""  # the port, once a rig serves it
         self.label = name.upper()

@@ -34,9 +34,16 @@ from typing import Any
 
 import numpy as np
 
+from protocols import icd
 from protocols.icd import PERIOD_S, SONAR_BEARINGS_DEG
+from protocols.numeric import wrap_pi
 
-FLOOR_MS = {"com1": 13.0, "com2": 10.717}  # (5 + 7) T + 0.5 ms, (1 + 9) T + 0.3 ms
+#: the wire's floor of each exchange: request and reply bytes at T_byte, plus the default
+#: firmware turnaround (13.0 and 10.72 ms at 9600 baud)
+FLOOR_MS = {"com1": ((icd.COMMAND_LEN + icd.REPLY_LEN) * icd.t_byte()
+                     + icd.FW_LATENCY_BOARD1_S) * 1000,
+            "com2": ((1 + icd.BOARD2_REPLY_LEN["all"]) * icd.t_byte()
+                     + icd.FW_LATENCY_BOARD2_S) * 1000}
 DEADLINE_MS = PERIOD_S * 1000
 TRUTH_EVERY = 5  # truth rows are 10 ms apart: one point in 5 (20 Hz)
 COLOURS = {"truth": (60, 60, 60), "odometry": (214, 39, 40), "ekf": (31, 119, 180),
@@ -232,8 +239,7 @@ class Scene:
         self._truth_seen += 1
         if self._truth_seen % TRUTH_EVERY == 1:
             self._col("world/truth", t, up(r["x_m"], r["y_m"]))
-            self._col("series/heading/truth_deg", t, math.degrees(
-                math.atan2(math.sin(r["theta_rad"]), math.cos(r["theta_rad"]))))
+            self._col("series/heading/truth_deg", t, math.degrees(wrap_pi(r["theta_rad"])))
 
     def _telemetry_row(self, r: dict) -> None:
         rr = self.rr

@@ -1,0 +1,196 @@
+"""The command-line options that several subcommands share, and what they build: the
+master's (``hil master``, ``hil run``), the rig's (``hil rig``, ``hil run``) and the CAN
+platform's (``--can`` on all three).  Light to import on purpose: every subcommand's
+parser is built from these, and the code behind them (the master, the rig, python-can)
+loads only when a command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import IO, TYPE_CHECKING, Any
+
+from protocols import icd
+from protocols.errors import ConfigError
+from protocols.icd import BAUD
+from tools.args import key_value, nonneg_float, positive_int
+
+if TYPE_CHECKING:
+    from firmware_emu.rig import RigConfig
+    from master.program import MasterResult
+    from master.sensors import SensorSpecs
+
+
+# -- the master's ----------------------------------------------------------------------------
+EXIT_STATUSES = ("exit status: 0 goal reached, 1 runtime failure (a link lost, a port "
+                 "missing), 2 usage error, 3 time limit, 130 stopped (SIGINT, SIGTERM)")
+
+
+def controller_name(text: str) -> str:
+    from master.controllers import CONTROLLERS
+    if text not in CONTROLLERS:
+        raise argparse.ArgumentTypeError(f"unknown controller {text!r}; known: "
+                                         f"{', '.join(CONTROLLERS)}")
+    return text
+
+
+def refuse_ir_controller(name: str) -> None:
+    from master.controllers import make_controller
+    if make_controller(name).needs_ir:
+        raise ConfigError(f"--controller {name} needs the nine IR rangers, which the serial "
+                          "boards do not carry (ICD); run it with hil experiment ir-navigation")
+
+
+def add_master_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quiet", action="store_true",
+                   help="no live status line (there is none when stderr is not a terminal)")
+    p.add_argument("--telemetry", metavar="FILE", help="write the per-cycle telemetry CSV")
+    p.add_argument("--pcap", metavar="FILE",
+                   help="capture both ports, as the master sees them, to a pcapng file")
+    p.add_argument("--controller", type=controller_name, default="choomuang",
+                   help="choomuang (default), it2-t1, it2-it2, ir-nav; ir-flcao needs IR "
+                        "rangers, which only the in-process runs of hil experiment have")
+    p.add_argument("--avoidance", choices=["tangent", "literal", "off"], default="tangent",
+                   help="eqs. 24-26 reading (default tangent; see docs/protocol.md)")
+    p.add_argument("--min-duty", type=nonneg_float, default=0.06,
+                   help="deadband compensation, fraction of full duty (default 0.06)")
+    p.add_argument("--give-up-s", type=nonneg_float, default=3.0,
+                   help="exit when a link stays down this long (default 3 s)")
+    p.add_argument("--sensor", type=key_value, action="append", default=[],
+                   metavar="KEY=VALUE",
+                   help="a sensor specification the EKF's R is derived from, as the data "
+                        "sheet gives it: compass_resolution_deg (0.1), compass_accuracy_deg "
+                        "(1.0), position_counts_per_inch (400), position_scale_accuracy "
+                        "(0.02); repeat for several (docs/controllers.md, 'R from the "
+                        "specifications')")
+    from tools.view.live import add_view_argument
+    add_view_argument(p)
+
+
+def sensor_specs(args: argparse.Namespace) -> SensorSpecs:
+    from master.sensors import SensorSpecs
+    return SensorSpecs().with_values(args.sensor)
+
+
+def open_telemetry(path: str | None, line_buffered: bool = False) -> IO[str] | None:
+    """The telemetry CSV; ``line_buffered`` (a view follows it): every row reaches the file
+    as it is written, a write(2) of about 250 bytes a cycle, instead of every 8 KiB."""
+    if not path:
+        return None
+    try:
+        return open(path, "w", newline="", buffering=1 if line_buffered else -1)  # noqa: SIM115
+    except OSError as e:
+        raise ConfigError(f"--telemetry {path}: {e.strerror}") from None
+
+
+def exit_status(res: MasterResult | None, failure: str | None) -> int:
+    """0 at the goal, 1 on a runtime failure (a port missing included), 3 at the time
+    limit, 130 when stopped by SIGINT or SIGTERM (2, a usage error, never gets here)."""
+    if failure is not None or res is None:
+        return 1
+    if res.reason == "stopped":
+        return 130
+    return 0 if res.goal_reached else 3
+
+
+def result_json(res: MasterResult | None, failure: str | None = None) -> dict[str, Any]:
+    """The master's summary, however the run ended (``failure``: the error's one line)."""
+    if res is None:
+        return {"goal_reached": False, "reason": f"error: {failure}", "cycles": 0,
+                "stop_sent": False}
+    def r4(v: float) -> float | None:  # NaN (the EKF never started) is not JSON
+        return round(float(v), 4) if math.isfinite(v) else None
+
+    return {"goal_reached": res.goal_reached,
+            "reason": f"error: {failure}" if failure else res.reason, "cycles": res.cycles,
+            "time_s": round(res.time_s, 3), "missed_periods": res.missed_periods,
+            "skipped_periods": res.skipped_periods,
+            "ekf": [r4(v) for v in res.ekf],
+            "odometry": [r4(v) for v in res.odometry],
+            "stale": {"com1": res.com1["stale"], "com2": res.com2["stale"]},
+            "implausible": {"com1": res.com1["implausible"], "com2": res.com2["implausible"]},
+            "gated": dict(res.ekf_gated),
+            "sensors": dict(res.sensors),
+            "max_odometry_step_m": round(res.max_odometry_step_m, 4),
+            "com1": res.com1, "com2": res.com2, "stop_sent": res.stop_sent}
+
+
+# -- the rig's -------------------------------------------------------------------------------
+def adapter_spec(text: str) -> str:
+    from protocols.uart import parse_adapter
+    try:
+        parse_adapter(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+def fw_latency(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected MS or MS1,MS2, got {text!r}") from None
+    if len(vals) == 1:
+        vals = vals * 2
+    if len(vals) != 2 or not all(0 <= v < 1000 for v in vals):
+        raise argparse.ArgumentTypeError(f"expected MS or MS1,MS2 (0 to 1000 ms), got {text!r}")
+    return vals[0] / 1000, vals[1] / 1000
+
+
+def add_rig_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="default", help="shipped scenario name or TOML file")
+    p.add_argument("--seed", type=int, default=None, help="simulator seed (default: scenario's)")
+    p.add_argument("--baud", type=positive_int, default=BAUD, help="baud rate (default 9600)")
+    default = f"{icd.FW_LATENCY_BOARD1_S * 1000:g},{icd.FW_LATENCY_BOARD2_S * 1000:g}"
+    p.add_argument("--fw-latency-ms", type=fw_latency, default=default, metavar="MS[,MS2]",
+                   help=f"firmware turnaround, board I[,board II] (default {default})")
+    p.add_argument("--fault", action="append", default=[], metavar="comN:KEY=VALUE",
+                   help="inject a fault (repeatable): drop=P flip=P garbage=P split=P[@MS] "
+                        "delay=P[@MS] freeze=S+D hdg_invalid=S+D pos_lost=S+D")
+    p.add_argument("--fault-seed", type=int, default=0, help="seed of the fault injector")
+    p.add_argument("--adapter", type=adapter_spec, default="none", metavar="NAME[:OPT=V]",
+                   help="what sits between the boards and the master: none (a 16550A; "
+                        "none:trigger=8 as Linux sets it), ftdi (latency timer 16 ms; "
+                        "ftdi:latency=1); docs/protocol.md, Adapters")
+    p.add_argument("--fault-log", metavar="FILE", help="write every injected fault as JSON lines")
+
+
+def port_number(text: str) -> int:
+    try:
+        v = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a TCP port: {text!r}") from None
+    if not 0 <= v <= 65534:
+        raise argparse.ArgumentTypeError(f"a TCP port base is 0 to 65534, got {text!r}")
+    return v
+
+
+def rig_config(args: argparse.Namespace, **extra: Any) -> RigConfig:
+    """Validate everything before anything starts (ConfigError -> exit 2)."""
+    from firmware_emu.faults import parse_fault_specs
+    from firmware_emu.rig import RigConfig
+    from sim import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    faults = parse_fault_specs(args.fault)
+    log = None
+    if getattr(args, "fault_log", None):
+        try:
+            log = open(args.fault_log, "w")  # noqa: SIM115
+        except OSError as e:
+            raise ConfigError(f"--fault-log {args.fault_log}: {e.strerror}") from None
+    from protocols.uart import parse_adapter
+    return RigConfig(scenario=scenario, seed=args.seed, baud=args.baud,
+                     fw_latency_s=args.fw_latency_ms, faults=faults, fault_seed=args.fault_seed,
+                     fault_log=log, adapter=parse_adapter(args.adapter), **extra)
+
+
+# -- the CAN platform's ----------------------------------------------------------------------
+def add_can_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("CAN platform (ICD section 6)")
+    g.add_argument("--can", action="store_true", help="the sonar platform on CAN")
+    g.add_argument("--interface", default="virtual", help="python-can interface (virtual)")
+    g.add_argument("--channel", default="hil", help="python-can channel (hil)")
+    g.add_argument("--can-log", metavar="FILE", help="bus log: .log (candump) or .asc")
