@@ -22,6 +22,7 @@ from sim import Scenario, Simulator
 
 from .backend import SimBackend
 from .can_nodes import DriveNode, NavNode, Node, SonarNode
+from .runner import DeadlineTimer
 
 
 class CanNodeRunner:
@@ -33,44 +34,18 @@ class CanNodeRunner:
         self.node = node
         self.port = port
         self.clock = clock or Clock()
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._timer: asyncio.TimerHandle | None = None
-        self._timer_at: float | None = None
+        self._deadline = DeadlineTimer(node.next_deadline,
+                                       lambda dl: self._emit(node.handle_timer(dl)))
 
     async def run(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._arm()
+        self._deadline.start(asyncio.get_running_loop())
         try:
             while True:
                 t, fid, data = await self.port.recv()
                 self._emit(self.node.on_frame(t, fid, data))
-                self._arm()  # a frame may move the deadline (the drive's watchdog)
+                self._deadline.arm()  # a frame may move the deadline (the drive's watchdog)
         finally:
-            if self._timer is not None:
-                self._timer.cancel()
-            self._timer = None
-
-    def _arm(self) -> None:
-        dl = self.node.next_deadline()
-        if dl == self._timer_at and self._timer is not None:
-            return
-        if self._timer is not None:
-            self._timer.cancel()
-        self._timer_at = dl
-        assert self._loop is not None
-        self._timer = None if dl is None else self._loop.call_at(dl, self._on_timer)
-
-    def _on_timer(self) -> None:
-        self._timer = self._timer_at = None
-        assert self._loop is not None
-        dl = self.node.next_deadline()
-        if dl is None:
-            return
-        if self._loop.time() < dl:  # it moved later since the timer was set
-            self._arm()
-            return
-        self._emit(self.node.handle_timer(dl))
-        self._arm()
+            self._deadline.cancel()
 
     def _emit(self, outputs: list[tuple[int, bytes]]) -> None:
         for fid, data in outputs:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 from collections import deque
+from collections.abc import Callable
 from typing import Protocol
 
 from protocols.errors import LinkError
@@ -38,6 +39,63 @@ class Core(Protocol):
 FROZEN_POLL_S = 0.001  # a frozen board looks again for its timers this often
 
 
+class DeadlineTimer:
+    """One loop timer at a core's next deadline (``next_deadline()``), re-armed when the
+    deadline moves; ``fire(deadline)`` runs once it has come.  ``deferred(deadline)``: do
+    not arm now (something before it re-arms later); ``frozen(deadline)``: a hung core
+    runs no timers, so it looks again every ``FROZEN_POLL_S``.  The boards' runner and
+    the CAN nodes' share it."""
+
+    def __init__(self, next_deadline: Callable[[], float | None],
+                 fire: Callable[[float], None],
+                 deferred: Callable[[float], bool] | None = None,
+                 frozen: Callable[[float], bool] | None = None) -> None:
+        self._next, self._fire = next_deadline, fire
+        self._deferred, self._frozen = deferred, frozen
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._handle: asyncio.TimerHandle | None = None
+        self.at: float | None = None
+
+    def start(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        self.arm()
+
+    def arm(self) -> None:
+        dl = self._next()
+        if dl == self.at and self._handle is not None:
+            return
+        if dl is not None and self._deferred is not None and self._deferred(dl):
+            return
+        if self._handle is not None:
+            self._handle.cancel()
+        self.at = dl
+        assert self._loop is not None
+        self._handle = None if dl is None else self._loop.call_at(dl, self._on_timer)
+
+    def cancel(self) -> None:
+        if self._handle is not None:
+            self._handle.cancel()
+        self._handle = None
+
+    def _on_timer(self) -> None:
+        self._handle = None
+        self.at = None
+        loop = self._loop
+        assert loop is not None
+        dl = self._next()
+        if dl is None:
+            return
+        if loop.time() < dl:  # it moved later since the timer was set
+            self.arm()
+            return
+        if self._frozen is not None and self._frozen(dl):
+            self.at = dl
+            self._handle = loop.call_at(loop.time() + FROZEN_POLL_S, self._on_timer)
+            return
+        self._fire(dl)
+        self.arm()
+
+
 class BoardRunner:
     def __init__(self, name: str, core: Core, wire: WirePort,
                  faults: BoardFaults | None = None, clock: Clock | None = None) -> None:
@@ -52,14 +110,19 @@ class BoardRunner:
         self._pending: deque[tuple[int, float]] = deque()  # bytes not yet given to the core
         self._wait: asyncio.TimerHandle | None = None  # until a frame's completion time
         self._wait_t = 0.0
-        self._timer: asyncio.TimerHandle | None = None  # the core's next deadline
-        self._timer_at: float | None = None
+        # the core's next deadline; the wait for a frame's completion, when it comes first,
+        # arms it afresh then (a command's partial-frame deadline is never armed: its fifth
+        # byte completes it before)
+        self._deadline = DeadlineTimer(
+            core.next_deadline, lambda dl: self._emit(core.handle_timer(dl)),
+            deferred=lambda dl: self._wait is not None and self._wait_t <= dl,
+            frozen=faults.frozen if faults is not None else None)
 
     async def run(self) -> None:
         """Serve until cancelled or until the port goes away (then ``error`` says why)."""
         self._loop = asyncio.get_running_loop()
         self.wire.listen(self._on_data)
-        self._arm()
+        self._deadline.start(self._loop)
         try:
             while True:
                 try:
@@ -72,10 +135,10 @@ class BoardRunner:
                 self._on_data(*self.wire.arrive(data, r))
         finally:
             self.wire.listen(None)
-            for h in (self._wait, self._timer):
-                if h is not None:
-                    h.cancel()
-            self._wait = self._timer = None
+            if self._wait is not None:
+                self._wait.cancel()
+            self._wait = None
+            self._deadline.cancel()
             self.wire.stop()
 
     # -- bytes in -------------------------------------------------------------------
@@ -113,45 +176,11 @@ class BoardRunner:
                 faults.log.add(t, faults.port, "freeze", ignored=b)
                 continue
             self._emit(core.receive(bytes([b]), [t]))
-        self._arm()
+        self._deadline.arm()
 
     def _waited(self) -> None:
         self._wait = None
         self._drain()
-
-    # -- the core's deadlines ---------------------------------------------------------
-    def _arm(self) -> None:
-        dl = self.core.next_deadline()
-        if dl == self._timer_at and self._timer is not None:
-            return
-        if self._wait is not None and dl is not None and self._wait_t <= dl:
-            # the wait for a frame's completion comes first, and _drain arms the timer
-            # afresh then (a command's partial-frame deadline is never armed: its fifth
-            # byte completes it before)
-            return
-        if self._timer is not None:
-            self._timer.cancel()
-        self._timer_at = dl
-        self._timer = None if dl is None else self._loop.call_at(dl, self._on_timer)  # type: ignore[union-attr]
-
-    def _on_timer(self) -> None:
-        self._timer = None
-        self._timer_at = None
-        loop = self._loop
-        assert loop is not None
-        dl = self.core.next_deadline()
-        if dl is None:
-            return
-        if loop.time() < dl:  # it moved later since the timer was set
-            self._arm()
-            return
-        if self.faults is not None and self.faults.frozen(dl):
-            # a hung board runs no timers either; look again after a while
-            self._timer_at = dl
-            self._timer = loop.call_at(loop.time() + FROZEN_POLL_S, self._on_timer)
-            return
-        self._emit(self.core.handle_timer(dl))
-        self._arm()
 
     # -- bytes out ----------------------------------------------------------------------
     def _emit(self, outputs: list[tuple[bytes, float]]) -> None:

@@ -143,14 +143,19 @@ class CanMaster:
         self.port.send(*cdb.encode(name, fields))
 
     async def run(self) -> CanResult:
+        """Every period: ``_heartbeat`` (ours), ``_nodes_lost`` (theirs: a node silent for
+        1.5 s stops the drive and the run), then, once the navigation module has given a
+        pose: ``_avoid`` (the impedance turns the target), ``_at_target`` (a stop frame at
+        the goal), ``_track`` (the line-tracking law, one DRIVE_CMD)."""
         cfg = self.cfg
         rx = asyncio.ensure_future(self._rx())
         t0 = self.clock.now()
-        poses: list[tuple[float, float, float, float]] = []
-        zs: list[tuple[float, float]] = []
-        lost: list[str] = []
+        self._poses: list[tuple[float, float, float, float]] = []
+        self._zs: list[tuple[float, float]] = []
+        self._lost: list[str] = []
+        self._seq = 0
         reached, reason = False, "time limit"
-        seq, k, late = 0, 0, 0
+        k, late = 0, 0
         started = False
         try:
             while True:
@@ -164,59 +169,88 @@ class CanMaster:
                     break
                 if t_k - t0 > cfg.time_limit_s:
                     break
-                if (k - 1) % CAN_HEARTBEAT_EVERY == 0:
-                    self._send("HEARTBEAT_PC104", {"state": cdb.STATE_OPERATIONAL})
-                for node in ("DRIVE", "NAV", "SONAR"):
-                    seen = self.heartbeat.get(node, t0)
-                    if t_k - seen > icd.HEARTBEAT_LOST_S and node not in lost:
-                        lost.append(node)
-                        self.cfg.log(f"{node} node lost: no heartbeat for "
-                                     f"{icd.HEARTBEAT_LOST_S} s; drive disabled")  # type: ignore
-                if lost:
-                    self._send("DRIVE_CMD", {"left_speed": 0, "right_speed": 0,
-                                             "seq": seq & 0xFF, "enable": 0})
-                    reason = f"node lost: {', '.join(lost)}"
+                self._heartbeat(k)
+                if self._nodes_lost(t0, t_k):
+                    reason = f"node lost: {', '.join(self._lost)}"
                     break
                 if self.pose is None:
                     continue
                 x, y, a = self.pose
-                poses.append((t_k - t0, x, y, a))
+                self._poses.append((t_k - t0, x, y, a))
                 if not started:
                     self.tracker.start(x, y, a, cfg.target, cfg.line)
                     started = True
-                target = cfg.target
                 if cfg.avoid:
-                    self.psi = self.impedance_step(PERIOD_S)
-                    if abs(self.psi) > 1e-3:
-                        dx, dy = target[0] - x, target[1] - y
-                        c, s = math.cos(self.psi), math.sin(self.psi)
-                        target = (x + c * dx - s * dy, y + s * dx + c * dy)
-                        self.tracker.retarget(x, y, a, target)
-                    elif self.tracker.line is not None and (self.tracker.line.xd,
-                                                            self.tracker.line.yd) != cfg.target:
-                        self.tracker.retarget(x, y, a, cfg.target)
-                xc, yc = x + cfg.L_m * math.cos(a), y + cfg.L_m * math.sin(a)
-                if math.hypot(cfg.target[0] - xc, cfg.target[1] - yc) <= cfg.tolerance_m:
+                    self._avoid(x, y, a)
+                if self._at_target(x, y, a):
                     reached, reason = True, "goal reached"
-                    self._send("DRIVE_CMD", {"left_speed": 0, "right_speed": 0,
-                                             "seq": seq & 0xFF, "enable": 1})
                     break
-                v, w, _z = self.tracker.step(x, y, a, PERIOD_S)
-                assert self.tracker.line is not None
-                zs.append((t_k - t0, self.tracker.line.distance(xc, yc)))
-                vl = v - w * cfg.track_m / 2
-                vr = v + w * cfg.track_m / 2
-                seq += 1
-                self._send("DRIVE_CMD", {"left_speed": int(round(vl * 1000)),
-                                         "right_speed": int(round(vr * 1000)),
-                                         "seq": seq & 0xFF, "enable": 1})
-                if self._pending_sonar is not None:
-                    self.reaction_ms.append((self.clock.now() - self._pending_sonar) * 1000)
-                    self._pending_sonar = None
+                self._track(t_k - t0, x, y, a)
         finally:
-            self._send("DRIVE_CMD", {"left_speed": 0, "right_speed": 0, "seq": seq & 0xFF,
-                                     "enable": 0})
+            self._drive(0.0, 0.0, enable=0)
             rx.cancel()
-        return CanResult(reached, reason, self.clock.now() - t0, poses, zs, self.wrong_dlc,
-                         self.unknown_id, lost, self.reaction_ms, seq,
-                         missed_periods=late)
+        return CanResult(reached, reason, self.clock.now() - t0, self._poses, self._zs,
+                         self.wrong_dlc, self.unknown_id, self._lost, self.reaction_ms,
+                         self._seq, missed_periods=late)
+
+    def _drive(self, vl: float, vr: float, enable: int) -> None:
+        self._send("DRIVE_CMD", {"left_speed": int(round(vl * 1000)),
+                                 "right_speed": int(round(vr * 1000)),
+                                 "seq": self._seq & 0xFF, "enable": enable})
+
+    def _heartbeat(self, k: int) -> None:
+        """Ours, one period in ``CAN_HEARTBEAT_EVERY`` (0.5 s), from the first."""
+        if (k - 1) % CAN_HEARTBEAT_EVERY == 0:
+            self._send("HEARTBEAT_PC104", {"state": cdb.STATE_OPERATIONAL})
+
+    def _nodes_lost(self, t0: float, t_k: float) -> bool:
+        """A node whose heartbeat has been missing for ``HEARTBEAT_LOST_S`` is lost (said
+        once); then the drive is disabled, and True."""
+        for node in ("DRIVE", "NAV", "SONAR"):
+            seen = self.heartbeat.get(node, t0)
+            if t_k - seen > icd.HEARTBEAT_LOST_S and node not in self._lost:
+                self._lost.append(node)
+                self.cfg.log(f"{node} node lost: no heartbeat for "  # type: ignore[operator]
+                             f"{icd.HEARTBEAT_LOST_S} s; drive disabled")
+        if self._lost:
+            self._drive(0.0, 0.0, enable=0)
+        return bool(self._lost)
+
+    def _avoid(self, x: float, y: float, a: float) -> None:
+        """The impedance's rotation psi turns the target about the robot; with none left,
+        the line goes back to the true target."""
+        cfg = self.cfg
+        self.psi = self.impedance_step(PERIOD_S)
+        if abs(self.psi) > 1e-3:
+            dx, dy = cfg.target[0] - x, cfg.target[1] - y
+            c, s = math.cos(self.psi), math.sin(self.psi)
+            self.tracker.retarget(x, y, a, (x + c * dx - s * dy, y + s * dx + c * dy))
+        elif self.tracker.line is not None and (self.tracker.line.xd,
+                                                self.tracker.line.yd) != cfg.target:
+            self.tracker.retarget(x, y, a, cfg.target)
+
+    def _point_c(self, x: float, y: float, a: float) -> tuple[float, float]:
+        """The paper's point C, ``L_m`` ahead of the wheel axle: what is steered."""
+        return x + self.cfg.L_m * math.cos(a), y + self.cfg.L_m * math.sin(a)
+
+    def _at_target(self, x: float, y: float, a: float) -> bool:
+        """C within the tolerance of the target: a stop frame (still enabled), and True."""
+        xc, yc = self._point_c(x, y, a)
+        cfg = self.cfg
+        if math.hypot(cfg.target[0] - xc, cfg.target[1] - yc) > cfg.tolerance_m:
+            return False
+        self._drive(0.0, 0.0, enable=1)
+        return True
+
+    def _track(self, t: float, x: float, y: float, a: float) -> None:
+        """The tracking law's (v, w) as wheel speeds, one DRIVE_CMD; the first command
+        after a sonar frame gives its reaction time."""
+        v, w, _z = self.tracker.step(x, y, a, PERIOD_S)
+        assert self.tracker.line is not None
+        self._zs.append((t, self.tracker.line.distance(*self._point_c(x, y, a))))
+        half = w * self.cfg.track_m / 2
+        self._seq += 1
+        self._drive(v - half, v + half, enable=1)
+        if self._pending_sonar is not None:
+            self.reaction_ms.append((self.clock.now() - self._pending_sonar) * 1000)
+            self._pending_sonar = None
