@@ -9,6 +9,7 @@ own writers: ``.log`` candump format, ``.asc`` Vector ASC.
 from __future__ import annotations
 
 import asyncio
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -124,7 +125,8 @@ class CanRig:
         self._node_tasks[node].cancel()
 
     async def stop(self) -> None:
-        await cancel_and_wait(self._tasks)
+        for e in await cancel_and_wait(self._tasks):
+            print(f"hil rig: a CAN node task had failed: {e!r}", file=sys.stderr)
         for p in self._ports:
             p.close()
         if self._gateway is not None:

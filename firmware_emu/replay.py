@@ -21,7 +21,10 @@ import asyncio
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
-from protocols.capture import (
+from protocols.errors import LinkError
+from protocols.link import Clock
+from protocols.link.wire import WirePort
+from protocols.pcapng import (
     FRAME_BAD,
     FRAME_OK,
     PORTS,
@@ -32,9 +35,6 @@ from protocols.capture import (
     Packet,
     Segmenter,
 )
-from protocols.errors import LinkError
-from protocols.link import Clock
-from protocols.link.wire import WirePort
 
 REQUEST_KINDS = (FRAME_OK, FRAME_BAD, REQUEST)
 

@@ -15,13 +15,13 @@ from typing import IO, Any
 import numpy as np
 
 from protocols import icd
-from protocols.capture import TO_BOARD, TO_PC104
 from protocols.icd import BAUD
 from protocols.link import Clock, MemoryTransport, PtyTransport, SerialTransport, memory_pair
 from protocols.link.capture import CaptureFile
 from protocols.link.clock import cancel_and_wait
 from protocols.link.transport import Transport
 from protocols.link.wire import WirePort
+from protocols.pcapng import TO_BOARD, TO_PC104
 from protocols.uart import Adapter
 from sim import Scenario, Simulator
 
@@ -181,6 +181,10 @@ class Rig:
         if self.cfg.log is not None:
             self.cfg.log(msg)
 
+    def _say(self, msg: str) -> None:
+        if self.cfg.log is not None:
+            self.cfg.log(msg)
+
     def framing_errors(self) -> dict[str, int]:
         """Per port: bytes a UART dropped for a low stop bit (both directions)."""
         return {name: w.framing_errors for name, w in self.wires.items()}
@@ -264,7 +268,8 @@ class Rig:
         self._truth_file.flush()
 
     async def stop(self) -> None:
-        await cancel_and_wait(self._tasks)
+        for e in await cancel_and_wait(self._tasks):
+            self._say(f"a board task had failed: {e!r}")
         if self.sim is not None:
             self.sim.advance_to(self.clock.now() - self.t0)
         self.flush_truth()

@@ -190,19 +190,19 @@ class _Cycle:
     k: int
     t_k: float
     cmd: board1.Command  # sent this cycle
-    r1: board1.Reply | None
-    ms1: float
-    r2: board2.Reply | None
-    ms2: float
+    reply1: board1.Reply | None
+    exchange1_ms: float
+    reply2: board2.Reply | None
+    exchange2_ms: float
     t_enc: float  # request time of the COM1 reply accepted before this cycle's
-    mx: float | None = None
-    my: float | None = None
-    mth: float | None = None
+    meas_x: float | None = None
+    meas_y: float | None = None
+    meas_theta: float | None = None
     dgoal: float = math.nan
     theta_err: float = math.nan
     vr: float = 0.0
     vl: float = 0.0
-    ob: Obstacle | None = None
+    obstacle: Obstacle | None = None
     next_cmd: board1.Command | None = None
     compute_ms: float = 0.0
 
@@ -471,7 +471,7 @@ class Master:
                 break
             cpu0 = time.thread_time()
             c = await self._exchange(k, t_k, cmd)
-            if c.r1 is None or c.r2 is None:
+            if c.reply1 is None or c.reply2 is None:
                 late += 1
             w0 = time.perf_counter()
             self._estimate(c)
@@ -530,7 +530,7 @@ class Master:
         dl = (self.b1.left_counts - pl) * self.count_m
         dr = (self.b1.right_counts - pr) * self.count_m
         self._prev_counts = (self.b1.left_counts, self.b1.right_counts)
-        if c.r1 is not None:
+        if c.reply1 is not None:
             ox, oy = odo.x[0], odo.x[1]
             odo.step(dr, dl)
             # per period of the time this reply covers (a stall or lost replies before it:
@@ -540,7 +540,7 @@ class Master:
             if step > self._max_step:
                 self._max_step = step
             ekf.predict_wheels(dr, dl)
-        r2 = c.r2
+        r2 = c.reply2
         if r2 is not None:
             mx = my = mth = None
             if r2.pos_lost:
@@ -549,8 +549,8 @@ class Master:
                 mx, my = self._position()
             if not r2.hdg_invalid:
                 mth = self.b2.heading  # as the driver judged it
-            c.mx, c.my, c.mth = ekf.gate(mx, my, mth)
-            ekf.correct(c.mx, c.my, c.mth)
+            c.meas_x, c.meas_y, c.meas_theta = ekf.gate(mx, my, mth)
+            ekf.correct(c.meas_x, c.meas_y, c.meas_theta)
 
     def _links(self, c: _Cycle) -> None:
         """A port down (5 consecutive timeouts) is said once and stops the robot; one down
@@ -579,7 +579,7 @@ class Master:
         pts = self.vision.latest()
         if pts is not self._seen:  # a new frame (the sources hand the same one again)
             self._seen, self._nearest = pts, nearest(pts)
-        c.ob = ob = self._nearest
+        c.obstacle = ob = self._nearest
         t = c.t_k - self._t0
         theta_avoid = self.avoid.theta_avoid(t, th, theta_g, ob, dgoal)
         c.theta_err = math.degrees(wrap_pi(th - theta_avoid))
@@ -588,7 +588,7 @@ class Master:
         vr, vl = self.ctrl.step(obs)  # both robot-forward
         c.vr, c.vl = float(vr), float(vl)
         reached = dgoal <= cfg.tolerance_m
-        if c.r1 is not None and c.r1.wdt:
+        if c.reply1 is not None and c.reply1.wdt:
             # board I's watchdog stopped the motors: our commands did not reach it for
             # 100 ms.  One stop frame first, so the wheels start again from rest under the
             # controller and not with the last duty slammed back on (docs/protocol.md)
@@ -628,12 +628,13 @@ class Master:
         """One row: the cycle's estimates, measurements, command and link state."""
         assert self.odo is not None and self.ekf is not None and c.next_cmd is not None
         (ox, oy, oth), (ex, ey, eth) = self.odo.x.tolist(), self.ekf.x.tolist()
-        r1, r2, cmd, ob = c.r1, c.r2, c.next_cmd, c.ob
+        r1, r2, cmd, ob = c.reply1, c.reply2, c.next_cmd, c.obstacle
         avoiding = self.avoid.active if self.ctrl.steered_by_master_avoidance else \
             self.ctrl.avoiding
         row = TelemetryRow(
-            c.t_k, c.k, ox, oy, oth, ex, ey, eth, c.mx, c.my, c.mth, c.dgoal, c.theta_err, c.vr,
-            c.vl, cmd.seq, cmd.dir1, cmd.dir2, cmd.brake, cmd.pwm1, cmd.pwm2, c.ms1, c.ms2,
+            c.t_k, c.k, ox, oy, oth, ex, ey, eth, c.meas_x, c.meas_y, c.meas_theta, c.dgoal,
+            c.theta_err, c.vr, c.vl, cmd.seq, cmd.dir1, cmd.dir2, cmd.brake, cmd.pwm1,
+            cmd.pwm2, c.exchange1_ms, c.exchange2_ms,
             int(r1 is not None), int(r2 is not None), r1.wdt if r1 else None,
             r1.cerr if r1 else None, r2.hdg_invalid if r2 else None,
             r2.pos_lost if r2 else None, int(bool(self._down_since)),

@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 
 from protocols import icd
-from protocols.capture import TO_BOARD, TO_PC104, read_pcapng
-from tests.rigproc import ROOT, HilProcess, RigProcess
+from protocols.pcapng import TO_BOARD, TO_PC104, read_pcapng
+from tests.processes import ROOT, HilProcess, RigProcess
 
 pytestmark = pytest.mark.realtime
 GOAL = "1.0,0.3"

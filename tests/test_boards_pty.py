@@ -12,7 +12,7 @@ import sys
 import pytest
 
 from . import icd_client as icd
-from .rigproc import ROOT, RigProcess
+from .processes import ROOT, RigProcess
 from .test_wire_timing import run_client
 
 pytestmark = pytest.mark.realtime

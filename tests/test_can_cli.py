@@ -10,7 +10,7 @@ import sys
 import can
 import pytest
 
-from .rigproc import ROOT
+from .processes import ROOT
 
 pytestmark = pytest.mark.realtime
 

@@ -21,7 +21,10 @@ from firmware_emu.rig import Rig, RigConfig
 from master.program import Master, MasterConfig
 from master.vision import NoVision
 from protocols import board1
-from protocols.capture import (
+from protocols.link import memory_pair, run
+from protocols.link.capture import CaptureFile, CapturingTransport
+from protocols.link.wire import WirePort
+from protocols.pcapng import (
     FRAME_BAD,
     FRAME_OK,
     LINKTYPE_USER0,
@@ -39,9 +42,6 @@ from protocols.capture import (
     format_packet,
     read_pcapng,
 )
-from protocols.link import memory_pair, run
-from protocols.link.capture import CaptureFile, CapturingTransport
-from protocols.link.wire import WirePort
 from sim import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -12,7 +12,7 @@ import tty
 
 import pytest
 
-from .rigproc import ROOT, RigProcess
+from .processes import ROOT, RigProcess
 
 
 def hil(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:

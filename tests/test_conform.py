@@ -14,7 +14,7 @@ import pytest
 from tools.conform.serial import CLAUSES, junit_xml, run_suite
 from tools.harness.rigproc import RigChild
 
-from .rigproc import ROOT
+from .processes import ROOT
 
 pytestmark = pytest.mark.realtime
 ALL = {c.id for c in CLAUSES}

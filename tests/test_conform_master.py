@@ -13,9 +13,9 @@ import pytest
 
 from tests.broken_master import EXPECTED
 from tools.conform.master import CLAUSES
-from tools.harness.live import our_master_cmd
+from tools.harness.masterproc import our_master_cmd
 
-from .rigproc import ROOT
+from .processes import ROOT
 
 ALL = {c.id for c in CLAUSES}
 BROKEN = f"{sys.executable} {ROOT / 'tests' / 'broken_master.py'}"

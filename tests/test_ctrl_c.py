@@ -14,9 +14,9 @@ from pathlib import Path
 import pytest
 
 from protocols import board1
-from protocols.capture import TO_BOARD, read_pcapng
+from protocols.pcapng import TO_BOARD, read_pcapng
 
-from .rigproc import ROOT
+from .processes import ROOT
 from .ttyrun import TtyRun
 
 pytestmark = pytest.mark.realtime

@@ -41,7 +41,8 @@ def test_the_architecture_page_shows_the_imports_as_they_are():
 
 def test_the_private_asyncio_names_the_virtual_loop_relies_on_are_there():
     """VirtualTimeLoop overrides BaseEventLoop's ``call_at`` and ``_run_once`` and keeps
-    their bookkeeping; _FastTimer writes TimerHandle's slots.  A Python whose asyncio
+    their bookkeeping; _FastTimer writes TimerHandle's slots; the benches' plain virtual
+    loop (tools/bench/tricks.py) reads the heap of scheduled handles.  A Python whose asyncio
     changed these must fail here, not run the virtual loop wrong: then the fast timer
     falls back to asyncio's own (``_Timer is None``) and the overrides need a look."""
     import asyncio
@@ -60,12 +61,17 @@ def test_the_private_asyncio_names_the_virtual_loop_relies_on_are_there():
         assert name in asyncio.Handle.__slots__ or hasattr(asyncio.Handle, name), name
     assert list(asyncio.TimerHandle.__slots__) == ["_scheduled", "_when"]
     assert clock._Timer is not None  # the slots are the ones _FastTimer was written for
-    vl = clock.VirtualTimeLoop(start=5.0)
-    try:
-        seen: list[float] = []
-        vl.call_at(7.5, lambda: seen.append(vl.time()))
-        vl.call_at(6.0, lambda: seen.append(vl.time()))
-        vl.run_until_complete(asyncio.sleep(3.0))
-        assert seen == [6.0, 7.5] and vl.time() == 8.0
-    finally:
-        vl.close()
+    # the benches' loop without the fast heap (tools.bench.tricks) reads asyncio's own
+    from tools.bench.tricks import _PlainVirtualLoop
+    for make in (lambda: clock.VirtualTimeLoop(start=5.0), lambda: _PlainVirtualLoop(5.0)):
+        vl = make()
+        try:
+            assert hasattr(vl, "_scheduled")
+            seen: list[float] = []
+            vl.call_at(7.5, lambda vl=vl, seen=seen: seen.append(vl.time()))
+            vl.call_at(6.0, lambda vl=vl, seen=seen: seen.append(vl.time()))
+            vl.call_at(6.5, lambda seen=seen: seen.append(-1.0)).cancel()
+            vl.run_until_complete(asyncio.sleep(3.0))
+            assert seen == [6.0, 7.5] and vl.time() == 8.0, (type(vl).__name__, seen)
+        finally:
+            vl.close()

@@ -27,7 +27,7 @@ from protocols.numeric import wrap_pi as wrap
 from sim import load_scenario
 from tools.harness.closedloop import run_virtual
 
-from .rigproc import ROOT, RigProcess, wait_for_rows
+from .processes import ROOT, RigProcess, wait_for_rows
 
 
 # -- pure parts ---------------------------------------------------------------------------
@@ -407,7 +407,7 @@ def test_board2_contract_version_checked_at_start(version, refused):
     from master.program import Master, MasterError
     from protocols.link import run
     from tools.harness.closedloop import master_config_for
-    from tools.harness.sensors import SimVision
+    from tools.harness.sim_sensors import SimVision
 
     async def main():
         sc = load_scenario("default")

@@ -11,7 +11,7 @@ import pytest
 
 from tools.portcheck import check
 
-from .rigproc import ROOT
+from .processes import ROOT
 
 
 def hil(*args: str) -> subprocess.CompletedProcess:

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from protocols.uart import resample
 from tools.harness.rigproc import RigChild
 
-from .rigproc import ROOT, wait_for_rows
+from .processes import ROOT, wait_for_rows
 
 
 @given(st.binary(max_size=40), st.sampled_from([1200, 9600, 19200, 115200]))

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from .rigproc import ROOT
+from .processes import ROOT
 
 
 def _run_on_tty(tmp_path, *extra: str) -> str:

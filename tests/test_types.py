@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from .rigproc import ROOT
+from .processes import ROOT
 
 
 @pytest.mark.skipif(importlib.util.find_spec("mypy") is None, reason="mypy not installed")

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from tools.harness.builder import ScenarioBuilder
 from tools.harness.closedloop import LoopRun, run_virtual
-from tools.harness.live import LiveRig, MasterProcess, our_master_cmd
+from tools.harness.masterproc import LiveRig, MasterProcess, our_master_cmd
 from tools.harness.schedule import Fault, fault
 from tools.harness.traffic import ExpectTimeout, PortLog, Seen, drives, is_stop
 

@@ -2,7 +2,7 @@
 
 ``CaptureFile.record(port, direction, data, times)`` takes bytes with their
 wire-completion times (the loop's clock: time.monotonic() in real time) and
-writes one packet per frame (format: ``protocols.capture``, docs/capture.md), in
+writes one packet per frame (format: ``protocols.pcapng``, docs/capture.md), in
 time order: packets wait in a heap for ``REORDER_S`` of loop time before they are
 written, because they are cut in the order their frames complete, not in the order of
 their stamps (a command written now is stamped with its wire completion 5 T_byte
@@ -20,7 +20,9 @@ import itertools
 import time
 from typing import IO
 
-from ..capture import (
+from ..errors import ConfigError
+from ..icd import BAUD
+from ..pcapng import (
     PORTS,
     TO_BOARD,
     TO_PC104,
@@ -30,8 +32,6 @@ from ..capture import (
     encode_idb,
     encode_shb,
 )
-from ..errors import ConfigError
-from ..icd import BAUD
 from ..uart import UartTx
 from .transport import Chunk, Transport
 

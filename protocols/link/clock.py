@@ -17,7 +17,6 @@
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import contextvars
 import heapq
 import itertools
@@ -236,10 +235,6 @@ class Clock:
     def now() -> float:
         return asyncio.get_running_loop().time()
 
-    @staticmethod
-    def is_virtual() -> bool:
-        return getattr(asyncio.get_running_loop(), "virtual", False)
-
     async def sleep_until(self, t: float, precise: bool = True) -> None:
         """Return at or after ``t``, never before.  ``precise`` spins the last ``spin_s``
         (for transmit pacing); without it the wait may be up to a timer slot late."""
@@ -261,13 +256,20 @@ class Clock:
         await self.sleep_until(self.now() + dt)
 
 
-async def cancel_and_wait(tasks: Sequence[asyncio.Future[Any]]) -> None:
-    """Cancel tasks and wait for them to finish, whatever they raise."""
+async def cancel_and_wait(tasks: Sequence[asyncio.Future[Any]]) -> list[BaseException]:
+    """Cancel tasks and wait for them to finish; what they raised other than their
+    cancellation (a task that had failed before it was cancelled), for the caller to say."""
     for t in tasks:
         t.cancel()
+    errors: list[BaseException] = []
     for t in tasks:
-        with contextlib.suppress(asyncio.CancelledError, Exception):
+        try:
             await t
+        except asyncio.CancelledError:
+            pass
+        except Exception as e:  # noqa: BLE001 - returned, not dropped
+            errors.append(e)
+    return errors
 
 
 def _wake(fut: asyncio.Future[None]) -> None:

@@ -18,8 +18,8 @@ from master.program import MasterConfig
 from protocols.icd import BAUD, PERIOD_S
 from protocols.link import run as run_loop
 from protocols.link.clock import try_realtime_priority
-from tools.harness.ports import run_master
 from tools.harness.rigproc import RigChild
+from tools.harness.serial_master import run_master
 from tools.report import quantile, table
 
 

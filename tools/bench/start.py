@@ -50,7 +50,7 @@ def is_driving(data: bytes) -> bool:
 
 
 def one_start(cold: bool, drive_s: float) -> dict[str, float]:
-    from protocols.capture import FRAME_OK, TO_BOARD, read_pcapng
+    from protocols.pcapng import FRAME_OK, TO_BOARD, read_pcapng
     with tempfile.TemporaryDirectory(prefix="hil-bench-start-") as tmp:
         pcap = str(Path(tmp) / "start.pcapng")
         with RigChild("--no-vision", "--pcap", pcap) as rig:

@@ -4,7 +4,7 @@ For each port, the master opens the tap's fresh pty and the tap opens the board'
 port (a rig's pty, a real /dev/ttyS*, any pyserial URL).  Every chunk read on one
 side is written to the other at once, in the same loop iteration: the board's
 byte timing passes through, plus the tap's own latency (measured: well under
-0.5 ms per frame).  Both directions are cut into frames (``protocols.capture``),
+0.5 ms per frame).  Both directions are cut into frames (``protocols.pcapng``),
 printed, counted, and optionally written to a pcapng capture.
 """
 
@@ -15,7 +15,11 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from protocols.capture import (
+from protocols.errors import HilError, LinkError
+from protocols.icd import REPLY_DEADLINE_S
+from protocols.link.capture import CaptureFile, read_times
+from protocols.link.transport import Transport
+from protocols.pcapng import (
     FRAME_BAD,
     FRAME_OK,
     PARTIAL,
@@ -27,10 +31,6 @@ from protocols.capture import (
     Packet,
     Segmenter,
 )
-from protocols.errors import HilError, LinkError
-from protocols.icd import REPLY_DEADLINE_S
-from protocols.link.capture import CaptureFile, read_times
-from protocols.link.transport import Transport
 from protocols.uart import UartTx
 from tools.report import quantile
 

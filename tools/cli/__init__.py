@@ -13,7 +13,6 @@ import sys
 from collections.abc import Sequence
 
 from protocols.errors import ConfigError, HilError, LinkError, PortBusy
-from tools.args import nonneg_float, point, positive_int, probability  # noqa: F401 - re-exported
 
 #: subcommand -> the module that adds its parser.  Only the named command's module is
 #: imported (``hil master`` does not pay for the rig, the simulator or the experiments);

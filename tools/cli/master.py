@@ -47,7 +47,7 @@ def main(args: argparse.Namespace) -> int:
     from master.program import MasterConfig, MasterError, MasterResult
     from protocols.link import run
     from protocols.link.clock import try_realtime_priority
-    from tools.harness.ports import run_master
+    from tools.harness.serial_master import run_master
     from tools.report import LiveLine
 
     missing = [o for o, v in (("--com1", args.com1), ("--com2", args.com2),

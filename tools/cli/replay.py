@@ -22,13 +22,13 @@ from pathlib import Path
 from typing import Any
 
 from firmware_emu.replay import ReplayRunner, exchanges, replay_can
-from protocols.capture import CaptureError, read_pcapng
 from protocols.errors import ConfigError, LinkError
 from protocols.icd import BAUD
 from protocols.link import PtyTransport, SerialTransport, run
 from protocols.link.clock import cancel_and_wait, try_realtime_priority
 from protocols.link.transport import Transport
 from protocols.link.wire import WirePort
+from protocols.pcapng import CaptureError, read_pcapng
 from tools.args import positive_int
 from tools.harness.links import check_links_dir, make_links, remove_links
 
@@ -126,7 +126,8 @@ async def serve(args: argparse.Namespace, per_port: dict) -> int:  # noqa: ANN00
                 f"{s.mismatched} requests differed from the capture, {s.beyond} beyond it")
         return 0
     finally:
-        await cancel_and_wait(tasks)
+        for err in await cancel_and_wait(tasks):
+            print(f"hil: a task had failed: {err!r}", file=sys.stderr)
         for t in trs.values():
             t.close()
         remove_links(made)

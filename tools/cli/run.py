@@ -55,8 +55,8 @@ def main(args: argparse.Namespace) -> int:
     from protocols.link import run as run_loop
     from protocols.link.clock import try_realtime_priority
     from tools.harness.config import master_config_for
-    from tools.harness.ports import run_master
     from tools.harness.runfolder import new_run_folder, summarise, summary_text
+    from tools.harness.serial_master import run_master
     from tools.report import LiveLine
 
     refuse_ir_controller(args.controller)
@@ -182,7 +182,7 @@ def _stop_after_interrupt(rig: RigChild, baud: int) -> bool:
     """Ctrl-C before the master ran: the rig is given a few seconds to come up, and board I
     gets a stop frame, as it would from a master that had started."""
     from protocols.link import run as run_loop
-    from tools.harness.ports import stop_frame
+    from tools.harness.serial_master import stop_frame
 
     try:
         info = rig.wait_ready(timeout=10.0)

@@ -21,12 +21,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from protocols.capture import Packet, format_packet
 from protocols.errors import ConfigError, LinkError
 from protocols.icd import BAUD
 from protocols.link import PtyTransport, SerialTransport, run
 from protocols.link.capture import CaptureFile
 from protocols.link.clock import cancel_and_wait, try_realtime_priority
+from protocols.pcapng import Packet, format_packet
 from tools.args import nonneg_float, positive_int
 from tools.capture.tap import StatusLine, TapError, TapPort
 from tools.harness.links import check_links_dir, make_links, remove_links
@@ -114,7 +114,8 @@ async def tap(args: argparse.Namespace, ports: dict[str, str]) -> int:
                 raise d.exception()  # type: ignore[misc]
         return 0
     finally:
-        await cancel_and_wait(tasks)
+        for err in await cancel_and_wait(tasks):
+            print(f"hil: a task had failed: {err!r}", file=sys.stderr)
         for tp in taps:
             tp.finish()
         sys.stdout.flush()

@@ -1,6 +1,6 @@
 """``hil conform --master``: the master's side of the contract, clause by clause.
 
-The suite is the boards: a rig of its own (``tools.harness.live.LiveRig``) on fresh ptys
+The suite is the boards: a rig of its own (``tools.harness.masterproc.LiveRig``) on fresh ptys
 or on the ports named, scripted faults at chosen moments, every byte the master sends
 logged with its wire time.  The master under test is any program (``--master-cmd`` with
 ``{com1}`` and ``{com2}``), or one the user starts by hand against the ports printed.
@@ -38,7 +38,7 @@ from typing import Any
 from protocols import board1, icd
 from protocols.numeric import quantile
 from tools.conform.serial import Outcome
-from tools.harness.live import LiveRig, MasterProcess
+from tools.harness.masterproc import LiveRig, MasterProcess
 from tools.harness.traffic import PortLog, Seen, drives, is_stop
 
 T = icd.t_byte(icd.BAUD)

@@ -201,11 +201,6 @@ def _paths_png(path: Path, scenario: str, runs: list[dict[str, Any]], title: str
     P.save(fig, path)
 
 
-def _verdict(ok: bool | None) -> str:
-    return {True: "**supported**", False: "**not supported**",
-            None: "**not checked** (no successful runs)"}[ok]
-
-
 def _verdict_lines(verdicts: list[Verdict]) -> list[str]:
     return [f"- {v.line()}" for v in verdicts] + [
         "", f"Verdict: **{combined(verdicts)}** (supported: the direction holds and the "

@@ -21,7 +21,7 @@ from protocols.link.transport import Transport
 from sim import Scenario
 from tools.harness.config import master_config_for
 from tools.harness.schedule import Fault, schedule
-from tools.harness.sensors import SimIR, SimVision
+from tools.harness.sim_sensors import SimIR, SimVision
 from tools.harness.traffic import PortLog
 from tools.process import frozen_heap
 

@@ -93,7 +93,7 @@ def _type(v: Any) -> str:
 
 
 def _frames(path: Path, put: Any) -> None:
-    from protocols.capture import CaptureError, read_pcapng
+    from protocols.pcapng import CaptureError, read_pcapng
 
     try:
         cap = read_pcapng(path.read_bytes())
