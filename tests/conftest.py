@@ -16,6 +16,12 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    # With pytest-xdist (-n 2, the README's command), every real-time test runs on one
+    # worker, one after the other, while the other worker runs the virtual-time ones: two
+    # timing tests never share the host, and each has a core (--dist loadgroup).
+    for item in items:
+        if "realtime" in item.keywords:
+            item.add_marker(pytest.mark.xdist_group("realtime"))
     if config.getoption("--soak") or os.environ.get("HIL_SOAK"):
         return
     skip = pytest.mark.skip(reason="soak test: run with --soak or HIL_SOAK=1")

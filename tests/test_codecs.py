@@ -17,12 +17,21 @@ from protocols.events import ChecksumFailed, FrameReceived, FrameTimedOut, Stray
 
 from .conftest import DATA, SHARED_VECTORS
 
+#: sha256 of tests/data/icd_vectors.json, the ICD's golden vectors as the contract's
+#: authors published them (copied byte for byte; a change to the file is a change of the
+#: contract, not of a test)
+ICD_VECTORS_SHA256 = "76e04d00d174ea4a92bfb98ce187bd98590c807efd4f63bface4aade139ef3d6"
 
-def test_vendored_vectors_match_shared_icd():
-    if not SHARED_VECTORS.exists():
-        pytest.skip("../shared/icd_vectors.json not beside the checkout")
-    assert json.loads(SHARED_VECTORS.read_text()) == json.loads(
-        (DATA / "icd_vectors.json").read_text())
+
+def test_the_icd_vectors_are_the_contracts_own():
+    import hashlib
+
+    raw = (DATA / "icd_vectors.json").read_bytes()
+    assert hashlib.sha256(raw).hexdigest() == ICD_VECTORS_SHA256
+    vectors = json.loads(raw)
+    assert all(vectors[k] for k in ("board1_command", "board1_reply", "board2_reply"))
+    if SHARED_VECTORS.exists():  # beside the contract's own copy: the same
+        assert json.loads(SHARED_VECTORS.read_text()) == vectors
 
 
 # -- golden vectors -----------------------------------------------------------

@@ -138,7 +138,10 @@ def test_every_report_states_a_verdict_from_results(name, tmp_path):
     """The report functions on one seed of real results (the slow part is shared with the
     CLI test above; these take 5-30 s each)."""
     exp = EXPERIMENTS[name]
-    results = run_cases(exp.cases([1], False), workers=2)
+    cases = exp.cases([1], False)
+    if name == "it2-vs-t1":  # one footprint of the sweep (the report draws what it has)
+        cases = [c for c in cases if c.label.rsplit("/ ", 1)[1] in ("it2-t1", "it2-it2")]
+    results = run_cases(cases, workers=2)
     assert all(r["error"] == "" for r in results), [r["error"] for r in results]
     rep = exp.report(results, tmp_path)
     # one seed: the claims about every run are judged, the paired ones are not checked

@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import pty
 import select
+import signal
 import time
 from collections.abc import Callable, Sequence
 
@@ -19,6 +20,10 @@ class TtyRun:
         pid, fd = pty.fork()
         if pid == 0:  # the child: its stdin, stdout and stderr are the terminal
             try:
+                # a foreground job, as a shell starts one: SIGINT as the default, even where
+                # this test runs in the background (which ignores it, and a Python started
+                # with SIGINT ignored keeps ignoring it)
+                signal.signal(signal.SIGINT, signal.SIG_DFL)
                 if cwd:
                     os.chdir(cwd)
                 os.execvpe(argv[0], list(argv), env)

@@ -99,8 +99,8 @@ def main(args: argparse.Namespace) -> int:
     # serves until the master is done (tools.harness.rigproc)
     rig = RigChild(*rig_args)
     try:
-        rig.spawn()
         try:
+            rig.spawn()
             rig.wait_ready()
             if args.view:
                 from tools.view.live import LiveView
@@ -184,6 +184,8 @@ def _stop_after_interrupt(rig: RigChild, baud: int) -> bool:
     from protocols.link import run as run_loop
     from tools.harness.serial_master import stop_frame
 
+    if rig.proc is None:  # stopped before the rig was even spawned
+        return False
     try:
         info = rig.wait_ready(timeout=10.0)
     except RigError:
