@@ -30,6 +30,27 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(skip)
 
 
+@pytest.fixture(autouse=True)
+def _virtual_tests_yield_the_cpu(request: pytest.FixtureRequest):  # noqa: ANN201
+    """Under pytest-xdist the virtual-time tests run beside the real-time ones: at
+    SCHED_IDLE (this thread and what it starts), so that the real-time tests' rigs, their
+    instruments and the kernel's pty worker get a core when they wake.  Without xdist,
+    nothing changes."""
+    if (not hasattr(request.config, "workerinput") or "realtime" in request.node.keywords
+            or not hasattr(os, "SCHED_IDLE")):
+        yield
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except OSError:
+        yield
+        return
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
 def pytest_asyncio_loop_factories(config, item):  # noqa: ANN001 - pytest-asyncio hook
     """Every async test runs on the select-based loop (precise timers, see protocols.link.clock)."""
     import asyncio

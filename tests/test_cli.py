@@ -55,6 +55,46 @@ def test_bench_codec_json_keys():
     assert all(v > 0 for v in d["parse_us"].values())
 
 
+HOST_KEYS = {"cpu", "cores", "cores_usable", "python", "implementation", "machine",
+             "calibration_loop", "calibration_s", "sched_fifo", "no_rt"}
+
+
+def test_every_bench_json_names_its_host():
+    """The figures compare across machines only with the host beside them: the calibration
+    loop's time among them."""
+    p = hil("bench", "codec", "--json", "--number", "20")
+    host = json.loads(p.stdout)["host"]
+    assert set(host) == HOST_KEYS and host["calibration_s"] > 0 and host["cores"] >= 1
+    q = hil("bench", "codec", "--number", "20")  # a person's table: the host line under it
+    assert q.returncode == 0 and "calibration loop" in q.stderr
+
+
+@pytest.mark.realtime
+def test_bench_start_stamps_spawn_to_the_first_driving_command_on_the_wire():
+    p = hil("bench", "start", "--starts", "1", "--json", timeout=180)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["starts"] == 1 and set(d["host"]) == HOST_KEYS
+    assert 0 < d["first_byte_s_median"] <= d["first_drive_s_median"] < 60
+
+
+def test_bench_all_writes_the_table_between_the_markers(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("# x\n\nbefore\n<!-- hil bench all: begin -->\nold\n"
+                      "<!-- hil bench all: end -->\nafter\n")
+    p = hil("bench", "all", "--only", "codec", "--write", str(readme), timeout=120)
+    assert p.returncode == 0, p.stderr
+    text = readme.read_text()
+    assert "old" not in text and text.startswith("# x\n\nbefore\n") and "after" in text
+    assert "| codec, build / parse, slowest frame |" in text
+    assert "`hil bench codec`" in text and "calibration loop" in text
+    bad = tmp_path / "other.md"
+    bad.write_text("no markers\n")
+    p = hil("bench", "all", "--only", "codec", "--write", str(bad), timeout=120)
+    assert p.returncode == 2 and "markers" in p.stderr and len(p.stderr.splitlines()) <= 2
+    assert bad.read_text() == "no markers\n"
+
+
 def test_bench_experiment_json_keys():
     """The figures are measured, not asserted (speed targets belong to the bench): the
     keys are there, the speed-up is that of the runs it names, and a run is faster than

@@ -381,7 +381,16 @@ def _cmdline(pid: int) -> str:
             words = f.read().split(b"\0")
     except OSError:
         return "?"
-    return " ".join(" ".join(w.decode(errors="replace").split()) for w in words if w)[:80] or "?"
+    parts = [" ".join(w.decode(errors="replace").split()) for w in words if w]
+    if not parts:
+        return "?"
+    parts[0] = os.path.basename(parts[0])  # the interpreter's name, not its whole path
+    out = ""
+    for w in parts:  # whole words: a command line cut mid-word misleads
+        if out and len(out) + 1 + len(w) > 160:
+            return out + " ..."
+        out = f"{out} {w}" if out else w
+    return out
 
 
 def _reason(e: BaseException) -> str:

@@ -135,7 +135,8 @@ def markdown(results: dict[str, dict[str, Any] | str], host: dict[str, Any]) -> 
     return "\n".join(lines) + "\n"
 
 
-def write_between_markers(path: Path, table: str) -> None:
+def write_between_markers(path: Path, table: str | None) -> None:
+    """The table between the markers of ``path`` (``None``: only check that it can be)."""
     try:
         text = path.read_text()
     except OSError as e:
@@ -143,6 +144,8 @@ def write_between_markers(path: Path, table: str) -> None:
     if BEGIN not in text or END not in text:
         raise ConfigError(f"--write {path}: no {BEGIN} ... {END} markers to put the table "
                           "between")
+    if table is None:
+        return
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
     path.write_text(f"{head}{BEGIN}\n{table}{END}{tail}")
@@ -163,8 +166,8 @@ def run(args: argparse.Namespace) -> int:
     unknown = [n for n in args.only if n not in names]
     if unknown:
         raise ConfigError(f"--only {unknown[0]}: no such bench; known: {', '.join(names)}")
-    if args.write and not Path(args.write).is_file():
-        raise ConfigError(f"--write {args.write}: no such file")
+    if args.write:  # said before an hour of benches, not after
+        write_between_markers(Path(args.write), None)
     results: dict[str, dict[str, Any] | str] = {}
     failed = 0
     for name, extra, _ in BENCHES:

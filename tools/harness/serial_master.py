@@ -71,10 +71,10 @@ async def run_master(cfg: MasterConfig, com1: str, com2: str, vision: str | None
 
 
 async def stop_frame(com1: str, baud: int) -> bool:
-    """One stop frame on COM1 (SEQ 1, as a master's first command), and whether board I
-    answered it within the reply deadline: what ``hil run`` sends when it is stopped before
-    its master has taken over (a Ctrl-C during the start-up), so that the boards are left
-    stopped whatever state they were in."""
+    """A stop frame on COM1 (SEQ 1, as a master's first command; up to three, SEQ rolling,
+    until board I answers one within the reply deadline), and whether it did: what ``hil
+    run`` sends when it is stopped before its master has taken over (a Ctrl-C during the
+    start-up), so that the boards are left stopped whatever state they were in."""
     from master.drivers import Board1Driver
     from protocols import board1
 
@@ -83,8 +83,12 @@ async def stop_frame(com1: str, baud: int) -> bool:
     except LinkError:
         return False
     try:
-        rep, _ = await Board1Driver(tr, baud=baud).exchange(board1.Command.stop(1))
-        return rep is not None
+        drv = Board1Driver(tr, baud=baud)
+        for seq in (1, 2, 3):  # a loaded host may hold a reply past its deadline: again
+            rep, _ = await drv.exchange(board1.Command.stop(seq))
+            if rep is not None:
+                return True
+        return False
     except (LinkError, OSError):
         return False
     finally:
