@@ -121,7 +121,11 @@ def run_bench(name: str, extra: list[str]) -> dict[str, Any]:
 
 def markdown(results: dict[str, dict[str, Any] | str], host: dict[str, Any]) -> str:
     from tools.bench.host import host_line
-    lines = [host_line(host), "", "| figure | measured | target | command |", "|---|---|---|---|"]
+    fifo = [n for n, r in results.items() if isinstance(r, dict)
+            and r.get("host", {}).get("sched_fifo")]
+    line = host_line({**host, "sched_fifo": False}).replace(
+        "no SCHED_FIFO", "SCHED_FIFO for " + ", ".join(fifo) if fifo else "no SCHED_FIFO")
+    lines = [line, "", "| figure | measured | target | command |", "|---|---|---|---|"]
     for name, extra, rows in BENCHES:
         if name not in results:
             continue

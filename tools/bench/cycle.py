@@ -75,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
            "period_ms_p95": round(conc["period_p95"], 3),
            "period_ms_p99": round(conc["period_p99"], 3),
            "cycle_ms_p50": round(conc["cycle_p50"], 3),
-           "sequential_exchange_ms_p50": round(seq["cycle_p50"], 3),
+           "sequential_exchange_ms_p50": (round(seq["cycle_p50"], 3)
+                                          if seq["missed"] is not None else None),
            "sequential_missed_periods": seq["missed"], "cycles": conc["cycles"]}
     if args.json:
         emit_bench(out, fifo)
