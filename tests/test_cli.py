@@ -9,6 +9,7 @@ import sys
 import termios
 import time
 import tty
+from pathlib import Path
 
 import pytest
 
@@ -196,3 +197,24 @@ def test_run_that_gives_up_exits_1_with_its_summary(tmp_path):
     assert d["com1"]["timeouts"] >= 5
     assert d["stop_sent"] is True  # on the wire before COM1 closed (the hung board ignores it)
     assert "hil run: error:" in p.stderr and "Traceback" not in p.stderr
+
+
+@pytest.mark.realtime
+def test_spawned_processes_run_this_code_from_any_folder(tmp_path, monkeypatch):
+    """Every child (a rig, a master, a viewer) gets one environment, protocols.link.spawn's
+    child_env: the folder that holds this very code first on its PYTHONPATH (the checkout
+    for an editable install, site-packages for an installed one), so a child started from
+    a folder of the user's own runs the same code."""
+    import protocols
+    from protocols.link.spawn import SOURCE_ROOT, child_env
+    from tools.harness.rigproc import RigChild
+
+    first = child_env()["PYTHONPATH"].split(os.pathsep)[0]
+    assert Path(first) == SOURCE_ROOT == Path(protocols.__file__).resolve().parents[1]
+    monkeypatch.chdir(tmp_path)
+    code = "import protocols, sys; print(protocols.__file__)"
+    p = subprocess.run([sys.executable, "-c", code], env=child_env(), capture_output=True,
+                       text=True, timeout=60, cwd=tmp_path)
+    assert Path(p.stdout.strip()).resolve() == Path(protocols.__file__).resolve()
+    with RigChild("--no-vision") as rig:  # started from the user's folder
+        assert Path(rig.info["com1"]).exists()
