@@ -35,9 +35,10 @@ def _virtual_tests_yield_the_cpu(request: pytest.FixtureRequest):  # noqa: ANN20
     """Under pytest-xdist the virtual-time tests run beside the real-time ones: at
     SCHED_IDLE (this thread and what it starts), so that the real-time tests' rigs, their
     instruments and the kernel's pty worker get a core when they wake.  Without xdist,
-    nothing changes."""
+    nothing changes; ``HIL_TEST_IDLE=0`` switches it off (.ci/slow-host does: beside its
+    busy loops an idle-priority test would never run)."""
     if (not hasattr(request.config, "workerinput") or "realtime" in request.node.keywords
-            or not hasattr(os, "SCHED_IDLE")):
+            or not hasattr(os, "SCHED_IDLE") or os.environ.get("HIL_TEST_IDLE") == "0"):
         yield
         return
     try:
