@@ -56,6 +56,20 @@ def test_bench_codec_json_keys():
     assert all(v > 0 for v in d["parse_us"].values())
 
 
+def test_the_bench_list_loads_no_bench_and_says_what_each_module_says():
+    import importlib
+
+    from tools.cli.bench import BENCHES
+    for name, (mod, line) in BENCHES.items():
+        doc = importlib.import_module(mod).__doc__ or ""
+        assert doc.splitlines()[0] == line, name
+    code = ("import sys; from tools.cli import build_parser; build_parser(['bench', '-h']); "
+            "print(sorted(m for m in sys.modules if m.startswith('tools.bench.')))")
+    p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                       text=True, timeout=60)
+    assert p.stdout.strip() == "[]", p.stdout + p.stderr
+
+
 HOST_KEYS = {"cpu", "cores", "cores_usable", "python", "implementation", "machine",
              "calibration_loop", "calibration_s", "sched_fifo", "no_rt"}
 

@@ -1,5 +1,7 @@
-"""CAN timing over python-can's virtual bus: period jitter of every periodic frame and the
-master's reaction time from a SONAR frame to the next DRIVE_CMD."""
+"""CAN timing over python-can's virtual bus: period jitter and the master's reaction time.
+
+Every periodic frame's period jitter, and the master's reaction time from a SONAR frame to
+the next DRIVE_CMD."""
 
 from __future__ import annotations
 

@@ -1,5 +1,4 @@
-"""The master's 20 ms cycle against the rig on ptys: exchange times, period, missed periods,
-compute and CPU.
+"""The master's 20 ms cycle against the rig on ptys: exchanges, period, compute and CPU.
 
 ``compute`` is the wall time of the estimate and control steps (EKF, controller, command);
 ``cpu`` is the CPU time (the master thread's) of everything a cycle does between its

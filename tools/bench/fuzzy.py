@@ -1,5 +1,6 @@
-"""Evaluations per second of the Choomuang controller (both motors): our engine against
-scikit-fuzzy on the same inputs, with the largest output difference."""
+"""Evaluations per second of the Choomuang controller: our engine against scikit-fuzzy.
+
+Both motors, on the same inputs, with the largest output difference."""
 
 from __future__ import annotations
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
+import os
 import sys
 from collections.abc import Sequence
 
@@ -55,7 +57,11 @@ def build_parser(argv: Sequence[str] | None = None) -> Parser:
     name = _command(argv or ())
     modules = [COMMANDS[name]] if name in COMMANDS else SUBCOMMANDS
     for module in modules:
-        importlib.import_module(module).add_parser(sub)
+        add = importlib.import_module(module).add_parser
+        if "argv" in inspect.signature(add).parameters:  # it loads only what argv names
+            add(sub, argv=argv or ())
+        else:
+            add(sub)
     return p
 
 
@@ -76,6 +82,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(func(args) or 0)
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # the reader went away (| head): say nothing more, to nobody
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except (ConfigError, UsageError, PortBusy) as e:  # a port in use: stop the other user
         if debug:
             raise
