@@ -123,9 +123,8 @@ def markdown(results: dict[str, dict[str, Any] | str], host: dict[str, Any]) -> 
     from tools.bench.host import host_line
     fifo = [n for n, r in results.items() if isinstance(r, dict)
             and r.get("host", {}).get("sched_fifo")]
-    line = host_line({**host, "sched_fifo": False}).replace(
-        "no SCHED_FIFO", "SCHED_FIFO for " + ", ".join(fifo) if fifo else "no SCHED_FIFO")
-    lines = [line, "", "| figure | measured | target | command |", "|---|---|---|---|"]
+    lines = [host_line(host, fifo), "", "| figure | measured | target | command |",
+             "|---|---|---|---|"]
     for name, extra, rows in BENCHES:
         if name not in results:
             continue

@@ -69,8 +69,12 @@ def host_info(sched_fifo: bool | None = None) -> dict[str, Any]:
             "no_rt": bool(os.environ.get("HIL_NO_RT"))}
 
 
-def host_line(h: dict[str, Any]) -> str:
-    rt = "SCHED_FIFO" if h["sched_fifo"] else "no SCHED_FIFO"
+def host_line(h: dict[str, Any], fifo_benches: list[str] | None = None) -> str:
+    """``fifo_benches``: the benches that ran at SCHED_FIFO (``hil bench all``)."""
+    if fifo_benches is not None:
+        rt = "SCHED_FIFO for " + ", ".join(fifo_benches) if fifo_benches else "no SCHED_FIFO"
+    else:
+        rt = "SCHED_FIFO" if h["sched_fifo"] else "no SCHED_FIFO"
     return (f"host: {h['cpu']}, {h['cores_usable']} of {h['cores']} cores, Python "
             f"{h['python']}, {rt}; calibration loop {h['calibration_s']:.2f} s "
             f"(`{h['calibration_loop']}`)")
