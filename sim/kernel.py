@@ -34,6 +34,36 @@ except ImportError:  # pragma: no cover - numba is a dependency; this is the esc
         return lambda fn: fn
 
 
+def cache_follows(namespace: dict[str, Any], files: list[str], name: str) -> bool:
+    """numba's cache on disk keys a compiled function by its own file: a function that
+    calls compiled functions of other files (the 8051 core calls the chip's peripherals)
+    would load its old machine code after only those files changed.  This flushes the
+    cache of every compiled function in ``namespace`` (a module's globals) when the
+    sources in ``files`` differ from those the cache was last checked against (a stamp
+    ``name.sources`` beside numba's cache files).  Returns whether it did (the functions
+    are compiled at their first call)."""
+    if not COMPILED:
+        return False
+    import hashlib
+    from pathlib import Path
+
+    from numba.core.dispatcher import Dispatcher
+    found = [f for f in namespace.values() if isinstance(f, Dispatcher) and f._cache is not None]
+    if not found:
+        return False
+    digest = hashlib.sha256(b"".join(Path(f).read_bytes() for f in files)).hexdigest()
+    try:
+        stamp = Path(found[0]._cache.cache_path) / f"{name}.sources"
+        if stamp.exists() and stamp.read_text() == digest:
+            return False
+        for f in found:
+            f._cache.flush()
+        stamp.write_text(digest)
+    except OSError:  # a cache folder nobody may write: numba cannot keep anything there
+        return True
+    return True
+
+
 @njit(cache=True)
 def stick(w_prev: float, w: float, travel: float, stiction: float) -> tuple[float, float]:
     """``kinematics.lag``'s stiction rule for one wheel told to stop (target 0): stopped

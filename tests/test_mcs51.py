@@ -227,14 +227,31 @@ def test_s51_itself_still_gives_the_committed_digests():
 FW = Path(__file__).parent / "data" / "mcs51"
 
 
-def _chip(name: str):  # noqa: ANN202
+def _new_chip(kind: str, code: bytes, limit: int):  # noqa: ANN202
+    """The Python chip, or the compiled one (skipped where numba is not in use)."""
+    from firmware_emu.mcs51 import fast
     from firmware_emu.mcs51.chip import Chip
+    if kind == "python":
+        return Chip(code, limit=limit)
+    if not fast.COMPILED:
+        pytest.skip("numba is not in use (HIL_NO_JIT)")
+    from firmware_emu.mcs51.fastchip import CompiledChip
+    return CompiledChip(code, limit=limit)
+
+
+@pytest.fixture(params=["python", "compiled"])
+def kind(request) -> str:  # noqa: ANN001
+    """Each chip test on both chips: the Python one and the compiled one."""
+    return str(request.param)
+
+
+def _chip(name: str, kind: str = "python"):  # noqa: ANN202
     img = load(FW / f"{name}.ihx")
-    return Chip(bytes(img.code), limit=img.end)
+    return _new_chip(kind, bytes(img.code), img.end)
 
 
-def test_timer0_interrupts_every_millisecond_and_the_core_sleeps_between():
-    chip = _chip("tick")
+def test_timer0_interrupts_every_millisecond_and_the_core_sleeps_between(kind):
+    chip = _chip("tick", kind)
     chip.run_until(chip.clock(0.0505))
     toggles = [t for t, _ in chip.port_log[C.P1]]
     assert len(toggles) == 50
@@ -244,8 +261,8 @@ def test_timer0_interrupts_every_millisecond_and_the_core_sleeps_between():
     assert sum(gaps) / len(gaps) == pytest.approx(922 * 12, abs=1)
 
 
-def test_the_uart_runs_at_the_rate_the_firmware_set_and_paces_its_bytes():
-    chip = _chip("echo")
+def test_the_uart_runs_at_the_rate_the_firmware_set_and_paces_its_bytes(kind):
+    chip = _chip("echo", kind)
     chip.run_until(chip.clock(0.001))
     assert chip.baud == pytest.approx(9600)
     bit = chip.bit_clocks
@@ -260,8 +277,8 @@ def test_the_uart_runs_at_the_rate_the_firmware_set_and_paces_its_bytes():
     assert [b - a for a, b in zip(starts, starts[1:], strict=False)] == [int(10 * bit)] * 7
 
 
-def test_bytes_the_firmware_does_not_read_in_time_are_overruns():
-    chip = _chip("echo")
+def test_bytes_the_firmware_does_not_read_in_time_are_overruns(kind):
+    chip = _chip("echo", kind)
     chip.run_until(chip.clock(0.001))
     chip.cpu.sfr[C.IE - 0x80] = 0  # the firmware's interrupts off: nobody reads SBUF
     t = chip.clock(0.002)
@@ -480,20 +497,29 @@ def test_a_firmware_that_runs_off_its_code_stops_with_the_pc_and_falls_silent():
 
 
 @pytest.mark.parametrize("board", ["board1", "board2"])
-def test_the_compiled_path_runs_the_boards_firmware_as_the_python_core_does(board):
-    """Both boards' images on two chips, one on the Python core alone and one on the
-    compiled path (which hands each instruction on a timer, the serial port, a port's
-    latch, IE/IP or RETI to the Python core): the same bytes at the same clocks, the same
-    pin writes, the same memory, after commands, requests and encoder pulses."""
+def test_the_compiled_chip_runs_the_boards_firmware_as_the_python_chip_does(board):
+    """Both boards' images on three chips: the Python chip on the Python core alone, the
+    Python chip on the compiled core (which hands each instruction on a timer, the serial
+    port, a port's latch, IE/IP or RETI to the Python core), and the compiled chip (its
+    event loop and peripherals compiled too; board II's compass port a Python read
+    hook, given to it as board II's is): the same bytes at the same clocks, the same pin
+    writes, the same memory, after commands, requests and encoder pulses."""
     from firmware_emu.mcs51 import fast
     from firmware_emu.mcs51.chip import Chip
+    from firmware_emu.mcs51.fastchip import CompiledChip
     from protocols import board1
     if not fast.COMPILED:
         pytest.skip("numba is not in use (HIL_NO_JIT)")
     img = load(Path(__file__).resolve().parents[1] / "firmware_emu" / "firmware"
                / f"{board}.ihx")
-    chips = [Chip(bytes(img.code), limit=img.end, fast=f) for f in (False, True)]
+    code = bytes(img.code)
+    chips = [Chip(code, limit=img.end, fast=False), Chip(code, limit=img.end, fast=True),
+             CompiledChip(code, limit=img.end)]
     for chip in chips:
+        cpu = chip.cpu
+        # the compass's two bytes as the clock runs (P2.0 selects the high one)
+        cpu.on_read(C.P1, lambda cpu=cpu: (cpu.cycles >> (12 if cpu.sfr[0x20] & 1 else 4))
+                    & 0x7F)
         chip.run_until(chip.clock(0.005))
         bit = chip.bit_clocks
         assert bit is not None
@@ -505,32 +531,72 @@ def test_the_compiled_path_runs_the_boards_firmware_as_the_python_core_does(boar
                 chip.receive(b, t + int((i + 1) * 10 * bit))
             for j in range(30):
                 chip.pulse(t + 4000 + 5000 * j, C.P3, 2 + (j & 1))
+            chip.pulses(t + 2000, 150_000, 25, C.P3, 3 - (k & 1))
         chip.run_until(chip.clock(0.2))
-    python, compiled = chips
-    assert compiled.cpu.compiled and not python.cpu.compiled
-    assert len(python.sent) > 8 and compiled.sent == python.sent
-    assert compiled.port_log == python.port_log
-    assert (compiled.cpu.iram, compiled.cpu.sfr, compiled.cpu.xram, compiled.cpu.pc) == (
-        python.cpu.iram, python.cpu.sfr, python.cpu.xram, python.cpu.pc)
-    assert compiled.cpu.cycles == python.cpu.cycles
+    python, core, compiled = chips
+    assert compiled.cpu.compiled and core.cpu.compiled and not python.cpu.compiled
+    assert len(python.sent) > 8 and python.port_log[C.P0 if board == "board1" else C.P2]
+    for other in (core, compiled):
+        assert other.sent == python.sent
+        assert other.port_log == python.port_log
+        assert (other.cpu.iram, other.cpu.sfr, other.cpu.xram, other.cpu.pc) == (
+            python.cpu.iram, python.cpu.sfr, python.cpu.xram, python.cpu.pc)
+        assert other.cpu.cycles == python.cpu.cycles
+
+
+def test_an_interrupt_waits_one_instruction_after_ie_is_written_on_both_chips(kind):
+    """INT0's request is pending when IE enables it: the instruction after the write
+    runs first (the ISR copies 30h: 1), as after RETI; and on both chips."""
+    code = bytearray(0x40)
+    code[0:3] = bytes.fromhex("020010")  # LJMP 10h
+    code[3:7] = bytes.fromhex("853031 32")  # INT0: MOV 31h,30h; RETI
+    # IT0; 60 clocks' wait (INT0's edge comes); IE = EA | EX0; INC 30h
+    code[0x10:0x1D] = bytes.fromhex("D288 7F14 DFFE 75A881 0530 80FE")
+    chip = _new_chip(kind, bytes(code), len(code))
+    chip.pulse(30, C.P3, 2)
+    chip.run_until(2000)
+    assert chip.cpu.iram[0x31] == 1 and chip.cpu.iram[0x30] == 1
+
+
+FAULTS = {  # a program whose fault each chip says alike, with the PC
+    "timer mode 3": "758903 D28C 80FE",  # TMOD = 3; SETB TR0
+    "power-down": "758702 80FE",  # PCON = PD
+    "no baud rate": "759941 80FE",  # SBUF written, no timer running
+    "off the code": "00 00",
+    "illegal opcode": "00 A5",
+}
+
+
+@pytest.mark.parametrize("what", sorted(FAULTS))
+def test_both_chips_stop_at_the_same_fault_with_the_same_words(what):
+    from firmware_emu.mcs51.cpu import CpuFault
+    said = []
+    for kind in ("python", "compiled"):
+        code = bytes.fromhex(FAULTS[what])
+        chip = _new_chip(kind, code, len(code))
+        if what == "timer mode 3":
+            chip.cpu.sfr[C.IE - 0x80] = 0x82  # the timer's interrupt on: its overflow looked for
+        with pytest.raises(CpuFault) as e:
+            chip.run_until(1000)
+        said.append(str(e.value))
+    assert said[0] == said[1], said
 
 
 # -- the DS89C420's watchdog timer -------------------------------------------------------
 TA_OPEN = bytes.fromhex("75C7AA 75C755")  # MOV TA,#0AAh; MOV TA,#55h: the timed access
 
 
-def _wd_chip(main: bytes, isr: bytes = b""):  # noqa: ANN202
-    from firmware_emu.mcs51.chip import Chip
+def _wd_chip(main: bytes, isr: bytes = b"", kind: str = "python"):  # noqa: ANN202
     code = bytearray(0x80)
     code[:len(main)] = main
     code[0x63:0x63 + len(isr)] = isr
-    return Chip(bytes(code), limit=len(code))
+    return _new_chip(kind, bytes(code), len(code))
 
 
-def test_a_firmware_that_stops_kicking_the_watchdog_is_reset_and_keeps_its_ram():
+def test_a_firmware_that_stops_kicking_the_watchdog_is_reset_and_keeps_its_ram(kind):
     from firmware_emu.mcs51.chip import CLOCK_HZ, WTRF
     # EWT through the timed access, count the starts in RAM, then hang
-    chip = _wd_chip(TA_OPEN + bytes.fromhex("43D802 0530 80FE"))
+    chip = _wd_chip(TA_OPEN + bytes.fromhex("43D802 0530 80FE"), kind=kind)
     chip.run_until(CLOCK_HZ // 10)  # 100 ms: the 2^17-clock watchdog times out 8 times
     first = (1 << 17) + 512
     assert chip.watchdog_resets[:2] == [first, 2 * first]
@@ -538,27 +604,28 @@ def test_a_firmware_that_stops_kicking_the_watchdog_is_reset_and_keeps_its_ram()
     assert chip.cpu.sfr[0xD8 - 0x80] & WTRF
 
 
-def test_a_firmware_that_kicks_the_watchdog_runs_on_and_its_bits_need_the_timed_access():
+def test_a_firmware_that_kicks_the_watchdog_runs_on_and_its_bits_need_the_timed_access(kind):
     from firmware_emu.mcs51.chip import CLOCK_HZ, EWT, WDIF
     kick = TA_OPEN + bytes.fromhex("43D801")  # ORL WDCON,#01h: RWT
     wait = bytes.fromhex("7F00 DFFE")  # MOV R7,#0; DJNZ R7,$: 770 clocks between kicks
-    chip = _wd_chip(TA_OPEN + bytes.fromhex("43D802") + kick + wait + bytes.fromhex("80F1"))
+    chip = _wd_chip(TA_OPEN + bytes.fromhex("43D802") + kick + wait + bytes.fromhex("80F1"),
+                    kind=kind)
     chip.run_until(CLOCK_HZ // 5)  # 17 timeouts' worth
     assert chip.watchdog_resets == [] and chip.cpu.sfr[0xD8 - 0x80] & EWT
     # without the sequence (or with a gap in it) EWT does not change; WDIF still comes
     for main in (bytes.fromhex("43D802 80FE"),
                  bytes.fromhex("75C7AA 00 75C755 43D802 80FE")):  # a NOP between: too late
-        chip = _wd_chip(main + bytes(8) + bytes.fromhex("E5D8"))
+        chip = _wd_chip(main + bytes(8) + bytes.fromhex("E5D8"), kind=kind)
         chip.run_until(CLOCK_HZ // 5)
         assert chip.watchdog_resets == []
-        assert not chip.cpu.sfr[0xD8 - 0x80] & EWT and chip._read_wdcon() & WDIF
+        assert not chip.cpu.sfr[0xD8 - 0x80] & EWT and chip.read_sfr(0xD8) & WDIF
 
 
-def test_the_watchdog_interrupt_comes_every_timeout_where_ewdi_is_set():
+def test_the_watchdog_interrupt_comes_every_timeout_where_ewdi_is_set(kind):
     from firmware_emu.mcs51.chip import CLOCK_HZ
     main = bytes.fromhex("75E810 D2AF 80FE")  # EIE = EWDI; SETB EA; SJMP $
     isr = bytes.fromhex("0531") + TA_OPEN + bytes.fromhex("53D8F7 32")  # count; clear WDIF
-    chip = _wd_chip(main, isr)
+    chip = _wd_chip(main, isr, kind)
     chip.run_until(CLOCK_HZ // 10)
     assert chip.cpu.iram[0x31] == CLOCK_HZ // 10 // (1 << 17)  # 8 timeouts in 100 ms
     assert chip.watchdog_resets == []

@@ -20,14 +20,17 @@ evenly over each stretch of time the chip runs; POS_LOST on P2.1.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 
 from firmware_emu.backend import DriveBackend, SensorBackend
 from protocols.errors import ConfigError
 
 from . import cpu as C
-from .chip import CLOCK_HZ, NEVER, Chip
+from . import fast
+from .chip import CLOCK_HZ, NEVER
 from .cpu import CpuFault
+from .fastchip import fresh_cache, new_chip, warm_up
 from .ihex import Image
 
 Output = tuple[bytes, float]
@@ -39,18 +42,20 @@ UART_TOLERANCE = 0.02  # not ICD: two UARTs' rates apart by more than 2 % garble
 
 PROBE_S = 0.05
 #: what the rig says when it runs firmware (docs/firmware.md has the figures)
-SPEED_NOTE = ("--firmware: the boards' peripherals run in Python: the rig takes about half "
-              "a core while the robot drives (docs/firmware.md)")
+SPEED_NOTE = ("--firmware: the rig takes about a third of a core while the robot drives "
+              "(docs/firmware.md)")
 
 
 def probe(image: Image, name: str) -> None:
     """Run a fresh chip on ``image`` for ``PROBE_S`` with nothing on its pins: an image
     that faults at once (a jump off its code, an illegal opcode) is a ConfigError, said
     in one line before anything starts."""
-    from . import fast
     if fast.COMPILED:
-        fast.warm_up()  # numba's cache loaded (or compiled) now, not at the first byte
-    chip = Chip(bytes(image.code), limit=image.end)
+        if fresh_cache():  # a fresh clone, or a change to the chip's sources
+            print("hil: compiling the 8051 core and chip for this machine (once: about "
+                  "25 s on a 2-core host)", file=sys.stderr, flush=True)
+        warm_up()  # numba's cache loaded (or compiled) now, not at the first byte
+    chip = new_chip(bytes(image.code), limit=image.end)
     try:
         chip.run_until(int(PROBE_S * CLOCK_HZ))
     except CpuFault as e:
@@ -64,7 +69,7 @@ class FirmwareCore:
     def __init__(self, name: str, image: Image, t0: float, baud: int,
                  log: Callable[[str], None] | None = None) -> None:
         self.name = name
-        self.chip = Chip(bytes(image.code), limit=image.end)
+        self.chip = new_chip(bytes(image.code), limit=image.end)
         self.t0 = t0
         self.baud = baud
         self.log = log or (lambda line: None)
@@ -110,8 +115,7 @@ class FirmwareCore:
             if b != self._b[axis]:
                 chip.set_pin(start, C.P3, b_bit, b)
                 self._b[axis] = b
-            for k in range(n):
-                chip.pulse(start + (k + 1) * span // (n + 1), C.P3, a_bit)
+            chip.pulses(start, span, n, C.P3, a_bit)
             self._counts[axis] = int(target)
 
     def _run(self, target: int) -> bool:
@@ -121,10 +125,13 @@ class FirmwareCore:
         try:
             self.chip.run_until(target)
         except CpuFault as e:
-            self.fault = e
-            self.log(f"{self.name} firmware stopped: {e}")
+            self._stopped(e)
             return False
         return True
+
+    def _stopped(self, e: CpuFault) -> None:
+        self.fault = e
+        self.log(f"{self.name} firmware stopped: {e}")
 
     def advance(self, t: float) -> list[Output]:
         """Run to ``t`` plus the run-ahead; a firmware still awake then (its main loop at
@@ -133,35 +140,39 @@ class FirmwareCore:
         self.world_until(t)
         if not self._run(self.clock(t + RUN_AHEAD_S)):
             return []
-        chip, limit = self.chip, self.clock(t + AWAKE_AHEAD_S)
-        while chip.awake() and len(chip.sent) == self._sent and chip.cpu.cycles < limit:
-            if not self._run(min(limit, chip.cpu.cycles + 256)):
+        if self.chip.awake() and len(self.chip.sent) == self._sent:
+            try:
+                self.chip.run_awake(self.clock(t + AWAKE_AHEAD_S))
+            except CpuFault as e:
+                self._stopped(e)
                 return []
         return self._outputs()
 
     def receive(self, data: bytes, times: list[float]) -> list[Output]:
-        """Each byte at its stop bit: the chip runs up to it first (unless it is already
-        ahead, by at most ``RUN_AHEAD_S``), then on ahead."""
+        """Each byte at its stop bit (an event on the chip's queue, taken at its clock:
+        never early, late only where the chip is already ahead, by at most
+        ``RUN_AHEAD_S``), then the chip on ahead."""
+        if not times or self.fault is not None:
+            return []
+        self.world_until(times[-1])
         for b, t in zip(data, times, strict=True):
-            self.world_until(t)
-            if not self._run(self.clock(t)):
-                return []
             self.chip.receive(b, self.clock(t))
-        return self.advance(times[-1]) if times else []
+        return self.advance(times[-1])
 
-    def next_deadline(self) -> float | None:
+    def next_deadline(self, keep_up: bool = True) -> float | None:
         """When the chip must run again for the wire: the stop bit of the byte it is
         sending (its transmit interrupt writes the next), or 1 ms on while it is awake.
         Timer interrupts that only drive pins (a PWM) run when the chip next runs, at the
-        latest every ``KEEP_UP_S``: the runner does not wake for each of them, and no
-        backlog builds up for the next request."""
+        latest every ``KEEP_UP_S`` (``keep_up``: unless the caller runs it as often):
+        the runner does not wake for each of them, and no backlog builds up for the
+        next request."""
         if self.fault is not None:
             return None
         chip = self.chip
         nxt = chip.tx_event()
         if chip.awake():
             nxt = min(nxt, chip.cpu.cycles + CLOCK_HZ // 1000)
-        elif chip.next_event() < NEVER:  # timer interrupts to come: keep up, every 5 ms
+        elif keep_up and chip.next_event() < NEVER:  # timer interrupts: every 5 ms
             nxt = min(nxt, chip.cpu.cycles + int(KEEP_UP_S * CLOCK_HZ))
         # a clock past the event: the float round trip must not land a clock short of it
         return None if nxt >= NEVER else self.time(nxt + 2) - RUN_AHEAD_S
@@ -170,10 +181,15 @@ class FirmwareCore:
         return self.advance(now)
 
     def _outputs(self) -> list[Output]:
-        sent = self.chip.sent
+        chip = self.chip
+        for port in (C.P1, C.P2, C.P3):  # nobody reads them: not kept over a long run
+            del chip.port_log[port][:]
+        sent = chip.sent
         if len(sent) == self._sent:
             return []
-        new, self._sent = sent[self._sent:], len(sent)
+        new = sent[self._sent:]
+        del sent[:]
+        self._sent = 0
         self._check_baud()
         return [(bytes([b]), self.time(at)) for b, at in new]
 
@@ -227,6 +243,9 @@ class FirmwareBoard1(FirmwareCore):
     """
 
     CHECK_S = 0.005
+    #: a check is made at the first wake-up from its time on (a byte to send, a request),
+    #: or at most this much later by a wake-up of its own
+    CHECK_SLACK_S = 0.001
 
     def __init__(self, image: Image, drive: DriveBackend, t0: float, baud: int,
                  log: Callable[[str], None] | None = None) -> None:
@@ -234,9 +253,9 @@ class FirmwareBoard1(FirmwareCore):
         self.drive = drive
         self._applied = (0, 0, 0, 0, 0)  # dir1 dir2 brake pwm1 pwm2
         self._checks: list[float] = []
-        self._seen = 0  # port_log entries folded into the edge lists
         self._p0 = 0xFF
         self._edges: list[list[tuple[int, int]]] = [[], []]  # per channel: (clock, level)
+        self._rise: list[int] = []  # the last rising edges, both channels', in time order
 
     def world_until(self, t: float) -> None:
         if t <= self.world_t:
@@ -252,41 +271,52 @@ class FirmwareBoard1(FirmwareCore):
             self._checks.append(times[-1] + 1.5 * self._period_s())
         return out
 
-    def next_deadline(self) -> float | None:
-        d = super().next_deadline()
+    def next_deadline(self, keep_up: bool = True) -> float | None:
         if self.fault is not None:
             return None
-        if any(self._applied[3:]) and not self._checks:
-            self._checks.append(self.world_t + self.CHECK_S)
-        self._checks.sort()
-        if self._checks and (d is None or self._checks[0] < d):
-            return self._checks[0]
+        checks = self._checks
+        if any(self._applied[3:]) and not checks:
+            checks.append(self.world_t + self.CHECK_S)
+        checks.sort()
+        # a check to come runs the chip within KEEP_UP_S: no wake-up of its own for that
+        d = super().next_deadline(keep_up=not checks)
+        if checks and (d is None or checks[0] + self.CHECK_SLACK_S < d):
+            return checks[0] + self.CHECK_SLACK_S
         return d
 
     def advance(self, t: float) -> list[Output]:
         out = super().advance(t)
-        if self.fault is None and any(c <= t for c in self._checks):
-            self._bridges(t)  # at the checks only: not at every byte and wake-up
-        self._checks = [c for c in self._checks if c > t]
+        checks = self._checks
+        if checks and min(checks) <= t:
+            if self.fault is None:
+                self._bridges(t)  # at the checks only: not at every byte and wake-up
+            self._checks = [c for c in checks if c > t]
         return out
 
     def _fold(self) -> None:
         log = self.chip.port_log[C.P0]
-        for at, v in log[self._seen:]:
+        rise = self._rise
+        for at, v in log:
             for ch, bit in ((0, 0x01), (1, 0x02)):
                 level = 1 if v & bit else 0
                 e = self._edges[ch]
                 if not e or e[-1][1] != level:
                     e.append((at, level))
+                    if level:
+                        rise.append(at)
             self._p0 = v
-        self._seen = len(log)
-        horizon = self.chip.cpu.cycles - CLOCK_HZ // 20  # 50 ms of edges kept
+        del log[:]  # folded: the port's log does not grow over a run
+        del rise[:-16]
+        # the edges of the last 8 periods kept (at most 50 ms), enough for any window
+        horizon = self.chip.cpu.cycles - min(CLOCK_HZ // 20, 8 * self._period())
         for e in self._edges:
-            while len(e) > 4 and e[1][0] < horizon:
-                del e[0]
+            drop = 0
+            while len(e) - drop > 4 and e[drop + 1][0] < horizon:
+                drop += 1
+            del e[:drop]
 
     def _rises(self) -> list[int]:
-        return sorted(at for e in self._edges for at, level in e if level == 1)
+        return self._rise
 
     def _period(self) -> int:
         """The PWM period in clocks: the shortest recent interval between rising edges of

@@ -155,6 +155,11 @@ class Chip:
         speed sends 16,000 a second)."""
         self._push(max(at, self.cpu.cycles), "pulse", port << 8 | bit, 0)
 
+    def pulses(self, start: int, span: int, n: int, port: int, bit: int) -> None:
+        """``n`` pulses spread evenly over ``span`` clocks from ``start``."""
+        for k in range(n):
+            self.pulse(start + (k + 1) * span // (n + 1), port, bit)
+
     def receive(self, byte: int, done_at: int) -> None:
         """A byte on RXD whose stop bit is at clock ``done_at``."""
         self._push(max(done_at, self.cpu.cycles), "rx", byte, 0)
@@ -183,6 +188,18 @@ class Chip:
             if cpu.cycles >= self._next:
                 self._events_due(cpu.cycles)
                 self._dirty = True
+
+    def read_sfr(self, addr: int) -> int:
+        """What an instruction reading SFR ``addr`` would read now (a timer's count, a
+        flag the watchdog has set): for a debugger, or a test."""
+        return self.cpu.rd(addr)
+
+    def run_awake(self, limit: int) -> None:
+        """Run while the firmware is awake and has sent nothing, up to clock ``limit`` (in
+        steps of 256 clocks)."""
+        sent = len(self.sent)
+        while self.awake() and len(self.sent) == sent and self.cpu.cycles < limit:
+            self.run_until(min(limit, self.cpu.cycles + 256))
 
     def awake(self) -> bool:
         """Whether the core runs instructions now: not asleep in idle mode, or an

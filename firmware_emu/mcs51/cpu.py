@@ -130,6 +130,8 @@ class Cpu:
         self.reset()
         self._ops = self._table()
         self._fast: tuple[Any, ...] | None = None
+        #: the SFRs the compiled chip reads and writes itself (``claim``)
+        self._chip: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
         if fast is None or fast:
             from . import fast as F
             if fast or F.COMPILED:
@@ -140,6 +142,10 @@ class Cpu:
                               np.frombuffer(self.pins, dtype=np.uint8),
                               np.zeros(256, dtype=np.uint8), np.frombuffer(LENGTH, np.uint8),
                               np.frombuffer(CYCLES, np.uint8))
+                from .periph import new_state
+                #: the compiled chip's state and output (``fastchip``), else unused
+                self.chip_state = new_state()
+                self.chip_out = np.zeros((1, 3), dtype=np.int64)
                 self._hooks_changed()
 
     def reset(self, ram: bool = True) -> None:
@@ -176,17 +182,29 @@ class Cpu:
         self.on_ea = fn
         self._hooks_changed()
 
+    def claim(self, reads: tuple[int, ...], writes: tuple[int, ...]) -> None:
+        """The compiled chip's SFRs (``fastchip``): the compiled path reads and writes them
+        through the chip's compiled peripherals (``periph``), not through this core."""
+        self._chip = (reads, writes)
+        self._hooks_changed()
+
     def _hooks_changed(self) -> None:
         """What the compiled path leaves to this core: the claimed SFRs, and IE and IP
-        (a write to them holds off the next interrupt)."""
+        (a write to them holds off the next interrupt) unless the compiled chip has them;
+        what it hands to the compiled chip."""
         if self._fast is None:
             return
-        from .fast import EA_FAST, READ, WRITE
+        from .fast import CHIP_READ, CHIP_WRITE, EA_FAST, READ, WRITE
         hooks = self._fast[6]
         hooks[:] = 0
+        reads, writes = self._chip
+        for a in reads:
+            hooks[a] |= CHIP_READ
+        for a in writes:
+            hooks[a] |= CHIP_WRITE
         for a in self._rd:
             hooks[a] |= READ
-        for a in (*self._wr, IE, IP):
+        for a in (*self._wr, *((IE, IP) if not writes else ())):
             hooks[a] |= WRITE
         if self.on_ea is not None:
             hooks[IE] |= EA_FAST
@@ -356,8 +374,8 @@ class Cpu:
         self._hold = False
         F = f[0]
         self.pc, self.cycles, why = F.run(f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8],
-                                          self._lvl, self.pc, self.cycles, stop, self.limit,
-                                          F.HOLD if hold else 0)
+                                          self._lvl, self.chip_state, self.chip_out, self.pc,
+                                          self.cycles, stop, self.limit, F.HOLD if hold else 0)
         if why & F.HOLD:
             self._hold = True
         if why & F.EA_WRITTEN and self.on_ea is not None:

@@ -37,13 +37,15 @@ import numpy as np
 
 from sim.kernel import COMPILED, njit
 
+from . import periph as P
+
 #: run()'s reasons for returning, flags: the clock reached ``stop`` (0), the next
 #: instruction is the Python core's; EA was written (the core calls ``on_ea``); the next
 #: instruction runs held (no interrupt before it: after RETI or a write to IE)
-STOPPED, SLOW, EA_WRITTEN, HOLD = 0, 1, 2, 4
+STOPPED, SLOW, EA_WRITTEN, HOLD, TOUCHED = 0, 1, 2, 4, 8
 #: hooks[] bits: a read hook, a write hook; EA_FAST on IE: a bit instruction on EA runs
 #: here, and the core calls ``on_ea`` after it
-READ, WRITE, EA_FAST = 1, 2, 4
+READ, WRITE, EA_FAST, CHIP_READ, CHIP_WRITE = 1, 2, 4, 8, 16
 
 _PSW, _ACC, _B, _SP, _DPL, _DPH, _P2 = 0x50, 0x60, 0x70, 0x01, 0x02, 0x03, 0x20  # - 0x80
 CY, AC, OV = 0x80, 0x40, 0x04
@@ -61,9 +63,15 @@ def _parity(v: int) -> int:
 
 
 @njit(cache=True)
-def _rd(iram: np.ndarray, sfr: np.ndarray, pins: np.ndarray, addr: int) -> int:
+def _rd(iram: np.ndarray, sfr: np.ndarray, pins: np.ndarray, hooks: np.ndarray,
+        st: np.ndarray, addr: int, now: int) -> int:
     if addr < 0x80:
         return _i(iram[addr])
+    if addr == st[P.GIVEN]:  # what a Python read hook gave for this instruction
+        st[P.TOUCHED] = 1
+        return _i(st[P.GIVEN_V])
+    if _i(hooks[addr]) & CHIP_READ:
+        return P.read(sfr, pins, st, addr, now)
     if addr == 0xD0:
         return (_i(sfr[_PSW]) & 0xFE) | _parity(_i(sfr[_ACC]))
     if addr == 0x80 or addr == 0x90 or addr == 0xA0 or addr == 0xB0:
@@ -72,18 +80,22 @@ def _rd(iram: np.ndarray, sfr: np.ndarray, pins: np.ndarray, addr: int) -> int:
 
 
 @njit(cache=True)
-def _latch(iram: np.ndarray, sfr: np.ndarray, pins: np.ndarray, addr: int) -> int:
+def _latch(iram: np.ndarray, sfr: np.ndarray, pins: np.ndarray, hooks: np.ndarray,
+           st: np.ndarray, addr: int, now: int) -> int:
     if addr == 0x80 or addr == 0x90 or addr == 0xA0 or addr == 0xB0:
         return _i(sfr[addr - 0x80])
-    return _rd(iram, sfr, pins, addr)
+    return _rd(iram, sfr, pins, hooks, st, addr, now)
 
 
 @njit(cache=True)
-def _wr(iram: np.ndarray, sfr: np.ndarray, addr: int, v: int) -> None:
+def _wr(iram: np.ndarray, sfr: np.ndarray, pins: np.ndarray, hooks: np.ndarray,
+        st: np.ndarray, out: np.ndarray, addr: int, now: int, pc: int, v: int) -> None:
     if addr < 0x80:
         iram[addr] = v
-    else:
-        sfr[addr - 0x80] = v
+        return
+    if _i(hooks[addr]) & CHIP_WRITE:
+        v = P.write(sfr, pins, st, out, addr, v, now, pc)
+    sfr[addr - 0x80] = v
 
 
 @njit(cache=True)
@@ -115,15 +127,20 @@ def _rel(code: np.ndarray, pc_next: int, at: int) -> int:
 
 
 @njit(cache=True)
-def _hooked(hooks: np.ndarray, addr: int, how: int) -> bool:
-    return addr >= 0x80 and (_i(hooks[addr]) & how) != 0
+def _hooked(hooks: np.ndarray, st: np.ndarray, addr: int, how: int) -> bool:
+    """Whether the instruction is the Python core's: a Python hook on ``addr`` (a read
+    hook's value not yet given, ``st[GIVEN]``; the SFR is put in ``st[ASK]``)."""
+    if addr < 0x80 or not _i(hooks[addr]) & how or addr == st[P.GIVEN]:
+        return False
+    st[P.ASK] = addr
+    return True
 
 
 @njit(cache=True)
 def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
         pins: np.ndarray, hooks: np.ndarray, length: np.ndarray, clocks: np.ndarray,
-        lvl: np.ndarray, pc: int, cycles: int, stop: int, limit: int, held0: int
-        ) -> tuple[int, int, int]:
+        lvl: np.ndarray, st: np.ndarray, out: np.ndarray, pc: int, cycles: int, stop: int,
+        limit: int, held0: int) -> tuple[int, int, int]:
     """Instructions from ``pc`` until ``cycles`` reaches ``stop`` (STOPPED) or the next
     instruction is the Python core's (SLOW, not executed), or the instruction held after
     RETI or EA has run.  ``held0``: HOLD where the first instruction runs held.  Returns
@@ -150,13 +167,13 @@ def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
             # only written (MOV direct, A)
             if lo == 5:
                 how = WRITE if hi == 0xF else (READ | WRITE if hi <= 0x1 else READ)
-                if _hooked(hooks, a1, how):
+                if _hooked(hooks, st, a1, how):
                     return pc, cycles, why | SLOW | held
             if lo == 4:
                 x = a1
             elif lo == 5:
-                x = 0 if hi == 0xF else (_latch(iram, sfr, pins, a1) if hi <= 0x1
-                                         else _rd(iram, sfr, pins, a1))
+                x = 0 if hi == 0xF else (_latch(iram, sfr, pins, hooks, st, a1, cycles) if hi <= 0x1
+                                         else _rd(iram, sfr, pins, hooks, st, a1, cycles))
             elif lo < 8:
                 x = _i(iram[_i(iram[rb + (lo & 1)])])
             else:
@@ -168,7 +185,7 @@ def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
                 if lo == 4:
                     sfr[_ACC] = v
                 elif lo == 5:
-                    _wr(iram, sfr, a1, v)
+                    _wr(iram, sfr, pins, hooks, st, out, a1, cycles, nxt, v)
                 elif lo < 8:
                     iram[_i(iram[rb + (lo & 1)])] = v
                 else:
@@ -218,7 +235,7 @@ def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
                 if lo == 4:
                     sfr[_ACC] = acc ^ 0xFF
                 elif lo == 5:
-                    _wr(iram, sfr, a1, acc)
+                    _wr(iram, sfr, pins, hooks, st, out, a1, cycles, nxt, acc)
                 elif lo < 8:
                     iram[_i(iram[rb + (lo & 1)])] = acc
                 else:
@@ -266,19 +283,19 @@ def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
                 and not reads
             if ea:
                 why |= EA_WRITTEN | HOLD
-            elif _hooked(hooks, byte, READ if reads else READ | WRITE):
+            elif _hooked(hooks, st, byte, READ if reads else READ | WRITE):
                 return pc, cycles, why | SLOW | held
             if op == 0x10:  # JBC: the latch
-                v = _latch(iram, sfr, pins, byte)
+                v = _latch(iram, sfr, pins, hooks, st, byte, cycles)
                 if v & m:
-                    _wr(iram, sfr, byte, v & ~m & 0xFF)
+                    _wr(iram, sfr, pins, hooks, st, out, byte, cycles, nxt, v & ~m & 0xFF)
                     nxt = _rel(code, nxt, pc + 2)
             elif op == 0x20 or op == 0x30:  # JB, JNB
-                b = 1 if _rd(iram, sfr, pins, byte) & m else 0
+                b = 1 if _rd(iram, sfr, pins, hooks, st, byte, cycles) & m else 0
                 if b == (1 if op == 0x20 else 0):
                     nxt = _rel(code, nxt, pc + 2)
             elif op == 0x72 or op == 0xA0 or op == 0x82 or op == 0xB0 or op == 0xA2:
-                b = 1 if _rd(iram, sfr, pins, byte) & m else 0
+                b = 1 if _rd(iram, sfr, pins, hooks, st, byte, cycles) & m else 0
                 c = 1 if psw & CY else 0
                 if op == 0xA0 or op == 0xB0:
                     b ^= 1
@@ -290,7 +307,7 @@ def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
                     c = b
                 sfr[_PSW] = (psw | CY) if c else (psw & ~CY & 0xFF)
             else:  # MOV bit,C  CPL bit  CLR bit  SETB bit: read-modify-write
-                old = _latch(iram, sfr, pins, byte)
+                old = _latch(iram, sfr, pins, hooks, st, byte, cycles)
                 if op == 0x92:
                     v = (old | m) if psw & CY else (old & ~m & 0xFF)
                 elif op == 0xB2:
@@ -299,7 +316,7 @@ def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
                     v = old & ~m & 0xFF
                 else:
                     v = old | m
-                _wr(iram, sfr, byte, v)
+                _wr(iram, sfr, pins, hooks, st, out, byte, cycles, nxt, v)
         elif op == 0x40 or op == 0x50:  # JC, JNC
             if (1 if psw & CY else 0) == (1 if op == 0x40 else 0):
                 nxt = _rel(code, nxt, pc + 1)
@@ -309,25 +326,25 @@ def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
         elif op == 0x80:  # SJMP
             nxt = _rel(code, nxt, pc + 1)
         elif op in (0x42, 0x43, 0x52, 0x53, 0x62, 0x63):  # ORL/ANL/XRL direct, A or #data
-            if _hooked(hooks, a1, READ | WRITE):
+            if _hooked(hooks, st, a1, READ | WRITE):
                 return pc, cycles, why | SLOW | held
             y = acc if lo == 2 else a2
-            v = _latch(iram, sfr, pins, a1)
+            v = _latch(iram, sfr, pins, hooks, st, a1, cycles)
             if hi == 4:
                 v |= y
             elif hi == 5:
                 v &= y
             else:
                 v ^= y
-            _wr(iram, sfr, a1, v)
+            _wr(iram, sfr, pins, hooks, st, out, a1, cycles, nxt, v)
         elif op == 0x73:  # JMP @A+DPTR
             nxt = (acc + (_i(sfr[_DPH]) << 8 | _i(sfr[_DPL]))) & 0xFFFF
         elif op == 0x74:
             sfr[_ACC] = a1
         elif op == 0x75:  # MOV direct, #data
-            if _hooked(hooks, a1, WRITE):
+            if _hooked(hooks, st, a1, WRITE):
                 return pc, cycles, why | SLOW | held
-            _wr(iram, sfr, a1, a2)
+            _wr(iram, sfr, pins, hooks, st, out, a1, cycles, nxt, a2)
         elif op == 0x76 or op == 0x77:
             iram[_i(iram[rb + (op & 1)])] = a1
         elif 0x78 <= op <= 0x7F:
@@ -354,14 +371,15 @@ def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
             sfr[_ACC] = r & 0xFF
             sfr[_B] = r >> 8
         elif op == 0x85:  # MOV direct2, direct1 (the source first in the code)
-            if _hooked(hooks, a1, READ) or _hooked(hooks, a2, WRITE):
+            if _hooked(hooks, st, a1, READ) or _hooked(hooks, st, a2, WRITE):
                 return pc, cycles, why | SLOW | held
-            _wr(iram, sfr, a2, _rd(iram, sfr, pins, a1))
+            _wr(iram, sfr, pins, hooks, st, out, a2, cycles, nxt,
+                _rd(iram, sfr, pins, hooks, st, a1, cycles))
         elif 0x86 <= op <= 0x8F:  # MOV direct, @Ri / Rn
-            if _hooked(hooks, a1, WRITE):
+            if _hooked(hooks, st, a1, WRITE):
                 return pc, cycles, why | SLOW | held
             v = _i(iram[_i(iram[rb + (op & 1)])]) if op < 0x88 else _i(iram[rb + (op & 7)])
-            _wr(iram, sfr, a1, v)
+            _wr(iram, sfr, pins, hooks, st, out, a1, cycles, nxt, v)
         elif op == 0x90:  # MOV DPTR, #data16
             sfr[_DPH] = a1
             sfr[_DPL] = a2
@@ -370,9 +388,9 @@ def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
             sfr[_DPH] = d >> 8
             sfr[_DPL] = d & 0xFF
         elif 0xA6 <= op <= 0xAF:  # MOV @Ri / Rn, direct
-            if _hooked(hooks, a1, READ):
+            if _hooked(hooks, st, a1, READ):
                 return pc, cycles, why | SLOW | held
-            v = _rd(iram, sfr, pins, a1)
+            v = _rd(iram, sfr, pins, hooks, st, a1, cycles)
             if op < 0xA8:
                 iram[_i(iram[rb + (op & 1)])] = v
             else:
@@ -382,23 +400,23 @@ def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
         elif op == 0xC3 or op == 0xD3:  # CLR C, SETB C
             sfr[_PSW] = (psw | CY) if op == 0xD3 else (psw & ~CY & 0xFF)
         elif op == 0xC0:  # PUSH direct: SP first, so PUSH SP pushes the new SP
-            if _hooked(hooks, a1, READ):
+            if _hooked(hooks, st, a1, READ):
                 return pc, cycles, why | SLOW | held
             sp = (_i(sfr[_SP]) + 1) & 0xFF
             sfr[_SP] = sp
-            iram[sp] = _rd(iram, sfr, pins, a1)
+            iram[sp] = _rd(iram, sfr, pins, hooks, st, a1, cycles)
         elif op == 0xD0:  # POP direct
-            if _hooked(hooks, a1, WRITE):
+            if _hooked(hooks, st, a1, WRITE):
                 return pc, cycles, why | SLOW | held
-            _wr(iram, sfr, a1, _pop(iram, sfr))
+            _wr(iram, sfr, pins, hooks, st, out, a1, cycles, nxt, _pop(iram, sfr))
         elif op == 0xC4:  # SWAP
             sfr[_ACC] = (acc << 4 | acc >> 4) & 0xFF
         elif 0xC5 <= op <= 0xCF:  # XCH A, direct / @Ri / Rn
             if op == 0xC5:
-                if _hooked(hooks, a1, READ | WRITE):
+                if _hooked(hooks, st, a1, READ | WRITE):
                     return pc, cycles, why | SLOW | held
-                v = _rd(iram, sfr, pins, a1)
-                _wr(iram, sfr, a1, acc)
+                v = _rd(iram, sfr, pins, hooks, st, a1, cycles)
+                _wr(iram, sfr, pins, hooks, st, out, a1, cycles, nxt, acc)
             elif op < 0xC8:
                 p = _i(iram[rb + (op & 1)])
                 v = _i(iram[p])
@@ -418,10 +436,10 @@ def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
             sfr[_PSW] = psw
             sfr[_ACC] = v & 0xFF
         elif op == 0xD5:  # DJNZ direct: the latch
-            if _hooked(hooks, a1, READ | WRITE):
+            if _hooked(hooks, st, a1, READ | WRITE):
                 return pc, cycles, why | SLOW | held
-            v = (_latch(iram, sfr, pins, a1) - 1) & 0xFF
-            _wr(iram, sfr, a1, v)
+            v = (_latch(iram, sfr, pins, hooks, st, a1, cycles) - 1) & 0xFF
+            _wr(iram, sfr, pins, hooks, st, out, a1, cycles, nxt, v)
             if v:
                 nxt = _rel(code, nxt, pc + 2)
         elif op == 0xD6 or op == 0xD7:  # XCHD A, @Ri
@@ -447,9 +465,18 @@ def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
             return pc, cycles, why | SLOW | held
         pc = nxt
         cycles += _i(clocks[op])
+        if st[P.TOUCHED]:  # the chip's registers: back to its loop, which looks again
+            st[P.TOUCHED] = 0
+            if st[P.HOLDREQ]:  # IE or IP written: the next instruction runs held
+                st[P.HOLDREQ] = 0
+                why |= HOLD
+            return pc, cycles, why | TOUCHED
         if held:
             return pc, cycles, why
     return pc, cycles, why
+
+
+FRESH = P.follow_sources(globals(), __name__)  # the cache on disk, against every file's source
 
 
 def warm_up() -> None:
@@ -457,8 +484,8 @@ def warm_up() -> None:
     board's first byte waits for it."""
     z = np.zeros(0x10000, dtype=np.uint8)
     r = np.zeros(256, dtype=np.uint8)
-    run(z, r, np.zeros(128, dtype=np.uint8), z, r, r, r, r, np.zeros(4, dtype=np.int64), 0, 0,
-        0, 0x10000, 0)
+    run(z, r, np.zeros(128, dtype=np.uint8), z, r, r, r, r, np.zeros(4, dtype=np.int64),
+        P.new_state(), np.zeros((1, 3), dtype=np.int64), 0, 0, 0, 0x10000, 0)
 
 
 def main() -> int:
@@ -496,5 +523,6 @@ if __name__ == "__main__":
     raise SystemExit(main())
 
 
-__all__ = ["COMPILED", "EA_FAST", "EA_WRITTEN", "HOLD", "READ", "SLOW", "STOPPED", "WRITE", "run",
-           "warm_up"]
+__all__ = ["CHIP_READ", "CHIP_WRITE", "COMPILED", "EA_FAST", "EA_WRITTEN", "HOLD", "READ", "SLOW",
+           "STOPPED", "TOUCHED", "WRITE", "run", "warm_up"]
+
