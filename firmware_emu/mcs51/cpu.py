@@ -146,6 +146,7 @@ class Cpu:
                 #: the compiled chip's state and output (``fastchip``), else unused
                 self.chip_state = new_state()
                 self.chip_out = np.zeros((1, 3), dtype=np.int64)
+                self.chip_events = np.zeros((1, 5), dtype=np.int64)
                 self._hooks_changed()
 
     def reset(self, ram: bool = True) -> None:
@@ -374,8 +375,9 @@ class Cpu:
         self._hold = False
         F = f[0]
         self.pc, self.cycles, why = F.run(f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8],
-                                          self._lvl, self.chip_state, self.chip_out, self.pc,
-                                          self.cycles, stop, self.limit, F.HOLD if hold else 0)
+                                          self._lvl, self.chip_state, self.chip_events,
+                                          self.chip_out, self.pc, self.cycles, stop,
+                                          self.limit, F.HOLD if hold else 0, False)
         if why & F.HOLD:
             self._hold = True
         if why & F.EA_WRITTEN and self.on_ea is not None:

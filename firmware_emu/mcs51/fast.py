@@ -139,17 +139,39 @@ def _hooked(hooks: np.ndarray, st: np.ndarray, addr: int, how: int) -> bool:
 @njit(cache=True)
 def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
         pins: np.ndarray, hooks: np.ndarray, length: np.ndarray, clocks: np.ndarray,
-        lvl: np.ndarray, st: np.ndarray, out: np.ndarray, pc: int, cycles: int, stop: int,
-        limit: int, held0: int) -> tuple[int, int, int]:
+        lvl: np.ndarray, st: np.ndarray, ev: np.ndarray, out: np.ndarray, pc: int,
+        cycles: int, stop: int, limit: int, held0: int, chip: bool) -> tuple[int, int, int]:
     """Instructions from ``pc`` until ``cycles`` reaches ``stop`` (STOPPED) or the next
     instruction is the Python core's (SLOW, not executed), or the instruction held after
     RETI or EA has run.  ``held0``: HOLD where the first instruction runs held.  Returns
     (pc, cycles, why); ``why`` has HOLD where the held instruction is still to run,
-    EA_WRITTEN where EA was written."""
+    EA_WRITTEN where EA was written.
+
+    ``chip``: for the compiled chip (``fastchip``), whose state ``st``, events ``ev``
+    and output ``out`` are: interrupts are taken here as ``Cpu.step`` takes them, and a
+    held instruction or one on the chip's registers does not return; the clock stops at
+    the chip's next event too (``st[NEXT]``, looked for again after a register changed
+    it), and it returns (TOUCHED) where the chip sleeps, faults or must hand on its
+    output."""
     why = held0  # EA_WRITTEN, HOLD: set by RETI and EA, the held instruction to run next
-    while cycles < stop:
+    room = out.shape[0] - 8
+    lim = min(stop, st[P.NEXT]) if chip else stop
+    while cycles < lim:
         held = why & HOLD  # this instruction is the held one: return after it
         why &= ~HOLD
+        if chip and not held and st[P.IRQ] != -1:
+            p = P.pending(sfr, pins, st)
+            if p >= 0 and (p >> 16) > lvl[0]:  # Cpu.step's interrupt: an LCALL's clocks
+                _push(iram, sfr, pc & 0xFF)
+                _push(iram, sfr, pc >> 8)
+                depth = _i(lvl[1]) + 1
+                lvl[1] = depth
+                lvl[1 + depth] = lvl[0]
+                lvl[0] = p >> 16
+                pc = p & 0xFFFF
+                P.vectored(sfr, st, pc)
+                cycles += 4
+                continue
         if pc >= limit:
             return pc, cycles, why | SLOW | held
         op = _i(code[pc])
@@ -465,13 +487,23 @@ def run(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
             return pc, cycles, why | SLOW | held
         pc = nxt
         cycles += _i(clocks[op])
-        if st[P.TOUCHED]:  # the chip's registers: back to its loop, which looks again
+        if st[P.TOUCHED]:  # the chip's registers
             st[P.TOUCHED] = 0
             if st[P.HOLDREQ]:  # IE or IP written: the next instruction runs held
                 st[P.HOLDREQ] = 0
                 why |= HOLD
-            return pc, cycles, why | TOUCHED
-        if held:
+            if not chip:
+                return pc, cycles, why | TOUCHED
+            st[P.GIVEN] = -1  # a Python hook's value serves one instruction
+            if st[P.FAULT] or st[P.IDLE] or st[P.NOUT] >= room:
+                return pc, cycles, why | TOUCHED
+            if st[P.DIRTY]:  # the next event may have moved
+                st[P.DIRTY] = 0
+                st[P.NEXT] = P._next_event(sfr, pins, st, ev, pc)
+                if st[P.FAULT]:
+                    return pc, cycles, why | TOUCHED
+                lim = min(stop, st[P.NEXT])
+        elif held and not chip:
             return pc, cycles, why
     return pc, cycles, why
 
@@ -485,7 +517,8 @@ def warm_up() -> None:
     z = np.zeros(0x10000, dtype=np.uint8)
     r = np.zeros(256, dtype=np.uint8)
     run(z, r, np.zeros(128, dtype=np.uint8), z, r, r, r, r, np.zeros(4, dtype=np.int64),
-        P.new_state(), np.zeros((1, 3), dtype=np.int64), 0, 0, 0, 0x10000, 0)
+        P.new_state(), np.zeros((1, 5), dtype=np.int64), np.zeros((1, 3), dtype=np.int64), 0,
+        0, 0, 0x10000, 0, False)
 
 
 def main() -> int:

@@ -58,27 +58,13 @@ def run_until(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndar
         if st[P.IDLE] and P.pending(sfr, pins, st) < 0:  # asleep: on to the next event
             cycles = max(cycles, stop)
         else:
-            while cycles < stop and not st[P.DIRTY] and not st[P.IDLE]:
+            while cycles < min(st[P.NEXT], target) and not st[P.DIRTY] and not st[P.IDLE]:
                 if st[P.NOUT] >= room:
                     return pc, cycles, hold, FULL
-                if not hold:
-                    p = P.pending(sfr, pins, st)
-                    if p >= 0 and (p >> 16) > lvl[0]:  # Cpu.step's interrupt
-                        sp = (np.int64(sfr[C.SP - 0x80]) + 1) & 0xFF
-                        iram[sp] = pc & 0xFF
-                        sp = (sp + 1) & 0xFF
-                        iram[sp] = pc >> 8
-                        sfr[C.SP - 0x80] = sp
-                        lvl[1] += 1
-                        lvl[1 + lvl[1]] = lvl[0]
-                        lvl[0] = p >> 16
-                        pc = p & 0xFFFF
-                        P.vectored(sfr, st, pc)
-                        cycles += C.INTERRUPT_CYCLES
-                        continue
+                # the instructions, the interrupts, the registers' changes to the next event
                 pc, cycles, why = F.run(code, iram, sfr, xram, pins, hooks, length, clocks,
-                                        lvl, st, out, pc, cycles, stop, limit,
-                                        F.HOLD if hold else 0)
+                                        lvl, st, ev, out, pc, cycles, target, limit,
+                                        F.HOLD if hold else 0, True)
                 st[P.GIVEN] = -1
                 hold = (why & F.HOLD) != 0
                 if st[P.FAULT]:
