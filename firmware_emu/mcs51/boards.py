@@ -194,8 +194,10 @@ class FirmwareCore:
         return [(bytes([b]), self.time(at)) for b, at in new]
 
     def _check_baud(self) -> None:
+        if self._baud_said:
+            return
         rate = self.chip.baud
-        if self._baud_said or rate is None:
+        if rate is None:
             return
         if abs(rate - self.baud) / self.baud > UART_TOLERANCE:
             self._baud_said = True
@@ -210,6 +212,7 @@ class FirmwareBoard2(FirmwareCore):
                  log: Callable[[str], None] | None = None) -> None:
         super().__init__("board II", image, t0, baud, log)
         self.sensors = sensors
+        self._lost: bool | None = None  # what P2.1 was last driven to (none yet: pins high)
         self.chip.cpu.on_read(C.P1, self._compass_port)
 
     def _compass_port(self) -> int:
@@ -225,7 +228,9 @@ class FirmwareBoard2(FirmwareCore):
             return
         start, end = self.stretch(t)
         x, y, lost = self.sensors.position_counts(t)
-        self.chip.set_pin(start, C.P2, 1, 1 if lost else 0)
+        if bool(lost) is not self._lost:  # POS_LOST: an event where it changes
+            self._lost = bool(lost)
+            self.chip.set_pin(start, C.P2, 1, 1 if lost else 0)
         self.pulses(start, end, ((x, 2, 4), (y, 3, 5)))
         self.world_t = t
 

@@ -36,17 +36,19 @@ EV_ROWS = 1024
 def run_until(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
               pins: np.ndarray, hooks: np.ndarray, length: np.ndarray, clocks: np.ndarray,
               lvl: np.ndarray, st: np.ndarray, ev: np.ndarray, out: np.ndarray, pc: int,
-              cycles: int, hold: bool, target: int, limit: int, awake: bool
+              cycles: int, hold: bool, target: int, limit: int, awake: bool, ms: int
               ) -> tuple[int, int, bool, int]:
     """Run the firmware (or sleep in idle) until clock ``target``; (pc, cycles, hold,
     why): DONE, or FULL (``out`` to be emptied), ASKED (``st[ASK]`` to be given), FAULTED
     (``st[FAULT]``), each before the instruction concerned.  ``awake``: DONE as soon as
-    the firmware sleeps (in idle, no interrupt waiting) or has written a byte to SBUF."""
+    the firmware sleeps (in idle, no interrupt waiting) or has written a byte to SBUF.
+    At DONE, what ``awake`` and ``next_event`` (``ms``: its step while awake) would say
+    is in ``st`` (AWAKE_AT_END, NEXT_AT_END): the runner asks both after every run."""
     room = out.shape[0] - 8
     sent = st[P.NSENT]
     while cycles < target:
         if awake and (st[P.NSENT] != sent or (st[P.IDLE] and P.pending(sfr, pins, st) < 0)):
-            return pc, cycles, hold, DONE
+            break
         if st[P.NOUT] >= room:
             return pc, cycles, hold, FULL
         if st[P.DIRTY]:
@@ -79,6 +81,8 @@ def run_until(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndar
                 pc = 0  # the watchdog's reset
                 hold = False
             st[P.DIRTY] = 1
+    st[P.AWAKE_AT_END] = P.awake(sfr, pins, st)
+    st[P.NEXT_AT_END] = P.next_event(sfr, pins, st, ev, cycles, pc, ms)
     return pc, cycles, hold, DONE
 
 
@@ -101,6 +105,8 @@ class CompiledChip:
         P.power_on(np.frombuffer(cpu.sfr, dtype=np.uint8), self._st, 0)
         f: tuple[Any, ...] = cpu._fast  # type: ignore[assignment]
         self._mem = f[1:9]  # code iram sfr xram pins hooks length clocks
+        self._ms = clock_hz // 1000
+        self._fresh = False  # AWAKE_AT_END, NEXT_AT_END are what awake(), next_event() say
 
     # -- time --------------------------------------------------------------------------
     def seconds(self, clock: int) -> float:
@@ -130,6 +136,7 @@ class CompiledChip:
 
     # -- the world ---------------------------------------------------------------------
     def _room(self, n: int) -> None:
+        self._fresh = False  # an event to come: the next one may be sooner
         have = self._ev.shape[0]
         need = int(self._st[P.NEV]) + n
         if need > have:
@@ -171,9 +178,11 @@ class CompiledChip:
         while True:
             cpu.pc, cpu.cycles, cpu._hold, why = run_until(
                 m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], cpu._lvl, st, self._ev,
-                self._out, cpu.pc, cpu.cycles, cpu._hold, target, cpu.limit, awake)
+                self._out, cpu.pc, cpu.cycles, cpu._hold, target, cpu.limit, awake,
+                self._ms)
             self._drain()
             if why == DONE:
+                self._fresh = True  # awake() and next_event() known, until an event is pushed
                 return
             if why == ASKED:
                 addr = int(st[P.ASK])
@@ -202,6 +211,7 @@ class CompiledChip:
 
     def read_sfr(self, addr: int) -> int:
         """What an instruction reading SFR ``addr`` would read now (``Chip.read_sfr``)."""
+        self._fresh = False
         if addr in P.READS and addr not in self.cpu._rd:
             v = int(P.read(self._mem[2], self._mem[4], self._st, addr, self.cpu.cycles))
             self._st[P.TOUCHED] = 0
@@ -209,14 +219,18 @@ class CompiledChip:
         return self.cpu.rd(addr)
 
     def awake(self) -> bool:
+        if self._fresh:
+            return bool(self._st[P.AWAKE_AT_END])
         return bool(P.awake(self._mem[2], self._mem[4], self._st))
 
     def tx_event(self) -> int:
         return int(self._st[P.TIAT])
 
     def next_event(self) -> int:
+        if self._fresh:
+            return int(self._st[P.NEXT_AT_END])
         return int(P.next_event(self._mem[2], self._mem[4], self._st, self._ev,
-                                self.cpu.cycles, self.cpu.pc, self.clock_hz // 1000))
+                                self.cpu.cycles, self.cpu.pc, self._ms))
 
 
 def new_chip(code: bytes, limit: int | None = None) -> Chip | CompiledChip:

@@ -30,7 +30,7 @@ _i: Callable[[Any], int] = np.int64  # type: ignore[assignment]
 # st[]: the chip's state
 (T0V, T0AT, T1V, T1AT, T2AT, RXBUF, TXBUSY, TIAT, IDLE, WDNEXT, WDRESET, TAAA, TA55, IRQ,
  DIRTY, NEXT, OVERRUNS, SEQ, NEV, NOUT, FAULT, FAULTPC, ASK, GIVEN, GIVEN_V, TOUCHED,
- HOLDREQ, NSENT) = range(28)
+ HOLDREQ, NSENT, AWAKE_AT_END, NEXT_AT_END) = range(30)
 ST_SIZE = 32
 UNKNOWN = -2  # st[IRQ]: the poll is to be made again (the Python chip's ``_irq = None``)
 NEVER = K.NEVER
@@ -489,7 +489,7 @@ def _poll(sfr: np.ndarray, pins: np.ndarray) -> int:
     return best | best_prio << 16
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def pending(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray) -> int:
     """``Chip._pending``: -1, or vector | priority << 16; it ends idle mode."""
     if st[IRQ] == UNKNOWN:
@@ -501,7 +501,7 @@ def pending(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray) -> int:
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def vectored(sfr: np.ndarray, st: np.ndarray, vector: int) -> None:
     clear = IE0 if vector == 0x03 else (TF0 if vector == 0x0B else (
         IE1 if vector == 0x13 else (TF1 if vector == 0x1B else 0)))
@@ -526,7 +526,7 @@ def _control(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, reg: int, v: int
 
 
 # -- the core's way in -----------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def read(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, addr: int, now: int) -> int:
     """A read of a chip SFR by an instruction at clock ``now``."""
     st[TOUCHED] = 1
@@ -548,7 +548,7 @@ def read(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, addr: int, now: int)
     return _i(sfr[addr - 0x80])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def write(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, out: np.ndarray, addr: int,
           v: int, now: int, pc: int) -> int:
     """A write to a chip SFR at clock ``now``, before the store: what the register takes."""
@@ -580,7 +580,7 @@ def write(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, out: np.ndarray, ad
 
 
 # -- time ------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _next_event(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, ev: np.ndarray,
                 pc: int) -> int:
     nxt = ev[0, 0] if st[NEV] else NEVER
