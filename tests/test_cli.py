@@ -194,6 +194,8 @@ def test_run_from_a_folder_of_ones_own_time_limit_and_paths(tmp_path):
         assert (tmp_path / "myrun" / name).is_file()
     for key in ("implausible", "gated", "stale", "max_odometry_step_m"):
         assert key in d
+    # each process's CPU over the run, from /proc: the rig did its work, the master too
+    assert d["cpu"]["rig_pct"] > 0 and d["cpu"]["master_pct"] > 0 and d["cpu"]["over_s"] > 0.5
     p = hil_in(tmp_path, "run", "--time-limit", "0.5", "--json")
     assert p.returncode == 3, p.stderr
     [run_dir] = (tmp_path / "runs").iterdir()

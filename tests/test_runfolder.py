@@ -41,3 +41,13 @@ def test_a_master_that_failed_before_its_ekf_started(tmp_path):
     assert s["exchange_ms_p50"] is None and s["timeouts"] == 42
     assert len(tracks.truth) == 2  # the truncated last line is left out
     summary_text(s)
+
+
+def test_the_cpu_line_says_each_process_share_where_it_was_measured(tmp_path):
+    cpu = {"rig_pct": 29.5, "master_pct": 11.0, "over_s": 19.8}
+    s, _ = summarise(tmp_path, "default", (3.0, 1.0), _result(), None, cpu=cpu)
+    lines = summary_text(s)
+    assert "CPU: rig 29.5 % of a core, master 11.0 % (this process), over the 19.8 s" \
+        in "\n".join(lines)
+    s, _ = summarise(tmp_path, "default", (3.0, 1.0), _result(), None)
+    assert s["cpu"] is None and not any(line.startswith("CPU") for line in summary_text(s))

@@ -9,6 +9,7 @@ import contextlib
 import json
 import signal
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -96,6 +97,7 @@ def main(args: argparse.Namespace) -> int:
         rig_args += ["--fault", f]
     rig_args += ["--fault-log", str(Path(args.fault_log or out / "faults.jsonl").resolve())]
     res: Any = None
+    cpu: dict[str, float] | None = None
     failure: str | None = None
     stopped = early_stop = False
     view = None
@@ -107,6 +109,7 @@ def main(args: argparse.Namespace) -> int:
         try:
             rig.spawn()
             rig.wait_ready()
+            cpu0 = _cpu_now(rig)
             if args.view:
                 from tools.view.live import LiveView
                 view = LiveView(out, args.view, str(Path(scenario.source).resolve()),
@@ -130,6 +133,7 @@ def main(args: argparse.Namespace) -> int:
             res = run_loop(lambda: run_master(cfg, info["com1"], info["com2"], info["vision"],
                                               args.baud, args.pcap,
                                               watch=line.watch if line.enabled else None))
+            cpu = _cpu_share(rig, cpu0)
         except KeyboardInterrupt:  # before the master took SIGINT over (its start-up)
             stopped = True
             with deferred_sigint():
@@ -144,7 +148,7 @@ def main(args: argparse.Namespace) -> int:
         tel.close()  # type: ignore[union-attr]
     with deferred_sigint() as pressed:
         summary, tracks = summarise(out, scenario.name, scenario.goal, res, failure,
-                                   robot=as_built(scenario))
+                                   robot=as_built(scenario), cpu=cpu)
         if stopped:
             summary["reason"] = "stopped"
             summary["stop_sent"] = early_stop
@@ -173,6 +177,27 @@ def main(args: argparse.Namespace) -> int:
     if stopped or pressed:
         return 130
     return exit_status(res, failure)
+
+
+def _cpu_now(rig: RigChild) -> tuple[float, float, float] | None:
+    """(the rig's CPU seconds, this process's, the monotonic clock), None where /proc has
+    no answer (not Linux)."""
+    try:
+        return rig.cpu_seconds(), time.process_time(), time.monotonic()
+    except OSError:
+        return None
+
+
+def _cpu_share(rig: RigChild, start: tuple[float, float, float] | None
+               ) -> dict[str, float] | None:
+    """The rig's and this process's (the master's) CPU over the run, in % of a core."""
+    end = _cpu_now(rig)
+    if start is None or end is None or end[2] - start[2] <= 0:
+        return None
+    wall = end[2] - start[2]
+    return {"rig_pct": round(100 * (end[0] - start[0]) / wall, 1),
+            "master_pct": round(100 * (end[1] - start[1]) / wall, 1),
+            "over_s": round(wall, 1)}
 
 
 class _Progress:

@@ -235,13 +235,13 @@ def as_built(scenario: Any) -> dict[str, float]:
 
 
 def summarise(out: Path, scenario_name: str, goal: tuple[float, float] | None, res: Any,
-              failure: str | None = None, robot: dict[str, float] | None = None
-              ) -> tuple[dict[str, Any], Tracks]:
+              failure: str | None = None, robot: dict[str, float] | None = None,
+              cpu: dict[str, float] | None = None) -> tuple[dict[str, Any], Tracks]:
     """``hil run``'s summary from the run folder and the master's result, however the run
     ended: before the rig started (``res`` None), before the EKF started (its figures
     None), with a telemetry or a truth file short or missing.  Every key is always there;
     what the run did not reach is None (or 0 for counts).  Never raises on what it
-    reads."""
+    reads.  ``cpu``: the rig's and the master's CPU over the run, where it was measured."""
     tel = _rows(out / "telemetry.csv")
     rows = _rows(out / "truth.csv")
     truth: list[tuple[float, float, float]] = []
@@ -319,6 +319,7 @@ def summarise(out: Path, scenario_name: str, goal: tuple[float, float] | None, r
         "com1": com1,
         "com2": com2,
         "stop_sent": bool(res.stop_sent) if res is not None else False,
+        "cpu": cpu,
         "run_dir": str(out),
     }
     return summary, tracks
@@ -353,8 +354,17 @@ def summary_text(s: dict[str, Any]) -> list[str]:
         f"positions, {s['gated']['heading']} headings; largest odometry step "
         f"{mm(s['max_odometry_step_m'])} a period",
         *_robot_line(s.get("robot") or {}, s.get("sensors") or {}),
+        *_cpu_line(s.get("cpu")),
         f"run folder: {s['run_dir']} (telemetry.csv, truth.csv, trajectory.png)",
     ]
+
+
+def _cpu_line(cpu: dict[str, float] | None) -> list[str]:
+    if not cpu:
+        return []
+    return [f"CPU: rig {cpu['rig_pct']:.1f} % of a core, master {cpu['master_pct']:.1f} % "
+            f"(this process), over the {cpu['over_s']:.1f} s from the rig's start to the "
+            "master's end"]
 
 
 def _robot_line(r: dict[str, float], sensors: dict[str, Any]) -> list[str]:
