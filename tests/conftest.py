@@ -69,6 +69,30 @@ def pytest_configure(config: pytest.Config) -> None:
         tenth = min(_tenth_of_the_calibration_loop() for _ in range(3))
         os.environ["HIL_RT_GROUPS"] = "1" if tenth > SLOW_HOST_TENTH_S else "2"
         os.environ["HIL_RT_TENTH_S"] = f"{tenth:.3f}"
+    if not hasattr(config, "workerinput"):
+        _compile_once()
+
+
+def _compile_once() -> None:
+    """numba's cache filled by the controller, once, before the workers start: on a fresh
+    clone each worker would compile every kernel itself, side by side (the 8051 core and
+    chip alone take about 25 s of CPU here; on a slowed host each copy takes longer)."""
+    import master.kernels
+    import sim.kernel
+    from firmware_emu.mcs51 import fast, fastchip
+
+    t = time.perf_counter()
+    fresh = fastchip.fresh_cache()
+    if fresh:
+        print("tests: compiling the numba kernels and the 8051 core and chip for this clone "
+              "(once)", file=sys.stderr, flush=True)
+    master.kernels.warm_up()
+    sim.kernel.warm_up()
+    if fast.COMPILED:
+        fastchip.warm_up()
+    if fresh:
+        print(f"tests: compiled in {time.perf_counter() - t:.0f} s", file=sys.stderr,
+              flush=True)
 
 
 def pytest_report_header(config: pytest.Config) -> str:
