@@ -206,12 +206,13 @@ def test_a_broken_image_or_board_is_one_line_and_exit_2(args, words, tmp_path):
 
 
 def test_hil_conform_hands_the_boards_firmware_to_its_rig_and_it_conforms():
-    """Every clause, timing too, against both boards' own firmware on the 8051 core (its
-    compiled path: docs/firmware.md); the turnaround the report shows is the firmware's."""
+    """Every clause, timing too, against both boards' own firmware on the 8051 core (the
+    compiled chip: docs/firmware.md); the turnaround the report shows is the firmware's."""
     p = subprocess.run([sys.executable, "-m", "tools.cli", "conform", "--firmware"],
                        cwd=ROOT, capture_output=True, text=True, timeout=180)
     assert p.returncode == 0, p.stdout + p.stderr
-    assert "peripherals run in Python" in p.stderr
+    from firmware_emu.mcs51.boards import SPEED_NOTE
+    assert SPEED_NOTE in p.stderr  # what the firmware rig costs, said before it starts
     assert p.stdout.strip().endswith("17 passed, 0 failed, 0 skipped"), p.stdout
     [line] = [ln for ln in p.stdout.splitlines() if "ICD1.timing.turnaround" in ln]
     assert "board I" in line and "board II" in line

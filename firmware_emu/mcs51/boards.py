@@ -241,8 +241,8 @@ class FirmwareBoard1(FirmwareCore):
     The bridges follow P0 (P0.0 PWM1, P0.1 PWM2, P0.2 DIR1, P0.3 DIR2; P0.4 BRAKE, ours):
     each channel's duty is its pin's share of high time over the last whole PWM period
     (between two rising edges a period apart), read one and a half periods after each
-    command and every 5 ms while a motor is driven, and handed to the world at the
-    present.  The encoders' lead/lag pulses: A on INT0 (ENC1) and INT1
+    command and every 5 ms while a motor is driven (at the first wake-up from then, at
+    most ``CHECK_SLACK_S`` later), and handed to the world at the present.  The encoders' lead/lag pulses: A on INT0 (ENC1) and INT1
     (ENC2), B on P3.4 and P3.5 (high at A's falling edge: +1); ENC1 counts the left
     wheel mirrored (ICD 2).
     """
