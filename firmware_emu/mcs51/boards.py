@@ -53,7 +53,7 @@ def probe(image: Image, name: str) -> None:
     if fast.COMPILED:
         if fresh_cache():  # a fresh clone, or a change to the chip's sources
             print("hil: compiling the 8051 core and chip for this machine (once: about "
-                  "25 s on a 2-core host)", file=sys.stderr, flush=True)
+                  "20 s on a 2-core host)", file=sys.stderr, flush=True)
         warm_up()  # numba's cache loaded (or compiled) now, not at the first byte
     chip = new_chip(bytes(image.code), limit=image.end)
     try:
@@ -242,9 +242,9 @@ class FirmwareBoard1(FirmwareCore):
     each channel's duty is its pin's share of high time over the last whole PWM period
     (between two rising edges a period apart), read one and a half periods after each
     command and every 5 ms while a motor is driven (at the first wake-up from then, at
-    most ``CHECK_SLACK_S`` later), and handed to the world at the present.  The encoders' lead/lag pulses: A on INT0 (ENC1) and INT1
-    (ENC2), B on P3.4 and P3.5 (high at A's falling edge: +1); ENC1 counts the left
-    wheel mirrored (ICD 2).
+    most ``CHECK_SLACK_S`` later), and handed to the world at the present.  The
+    encoders' lead/lag pulses: A on INT0 (ENC1) and INT1 (ENC2), B on P3.4 and P3.5
+    (high at A's falling edge: +1); ENC1 counts the left wheel mirrored (ICD 2).
     """
 
     CHECK_S = 0.005

@@ -377,7 +377,8 @@ class Cpu:
         self.pc, self.cycles, why = F.run(f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8],
                                           self._lvl, self.chip_state, self.chip_events,
                                           self.chip_out, self.pc, self.cycles, stop,
-                                          self.limit, F.HOLD if hold else 0, False)
+                                          self.limit, F.HOLD if hold else 0, False, False,
+                                          0)
         if why & F.HOLD:
             self._hold = True
         if why & F.EA_WRITTEN and self.on_ea is not None:

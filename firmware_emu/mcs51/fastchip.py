@@ -1,12 +1,12 @@
 """The compiled chip: :class:`chip.Chip` with its event loop and peripherals compiled
 beside the core, so that a board's wake-ups run without the interpreter.
 
-:func:`run_until` is ``Chip.run_until`` in numba: the next event, sleep in idle mode up
-to it, interrupts taken as ``Cpu.step`` takes them, the instructions on the compiled
-path (``fast.run``), whose reads and writes of the chip's SFRs go to the compiled
-peripherals (``periph``), the events due.  It returns to Python only when the clock
-reaches the target, when its output is to be handed on (``out`` nearly full), when a
-Python read hook must give a value (board II's compass on P1), and at a fault.
+``Chip.run_until`` is ``fast.run`` in its chip mode: the next event, sleep in idle mode
+up to it, interrupts taken as ``Cpu.step`` takes them, the instructions, whose reads and
+writes of the chip's SFRs go to the compiled peripherals (``periph``), the events due.
+It returns to Python only when the clock reaches the target, when its output is to be
+handed on (``out`` nearly full), when a Python read hook must give a value (board II's
+compass on P1), and at a fault.
 
 :class:`CompiledChip` has ``Chip``'s interface (the boards use either);
 :func:`new_chip` gives it where numba compiles, ``Chip`` elsewhere.  A Python write
@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.kernel import COMPILED, njit
+from sim.kernel import COMPILED
 
 from . import cpu as C
 from . import fast as F
@@ -27,63 +27,8 @@ from . import periph as P
 from .chip import CLOCK_HZ, Chip
 from .cpu import Cpu, CpuFault
 
-DONE, FULL, ASKED, FAULTED = 0, 1, 2, 3
 OUT_ROWS = 4096
 EV_ROWS = 1024
-
-
-@njit(cache=True)
-def run_until(code: np.ndarray, iram: np.ndarray, sfr: np.ndarray, xram: np.ndarray,
-              pins: np.ndarray, hooks: np.ndarray, length: np.ndarray, clocks: np.ndarray,
-              lvl: np.ndarray, st: np.ndarray, ev: np.ndarray, out: np.ndarray, pc: int,
-              cycles: int, hold: bool, target: int, limit: int, awake: bool, ms: int
-              ) -> tuple[int, int, bool, int]:
-    """Run the firmware (or sleep in idle) until clock ``target``; (pc, cycles, hold,
-    why): DONE, or FULL (``out`` to be emptied), ASKED (``st[ASK]`` to be given), FAULTED
-    (``st[FAULT]``), each before the instruction concerned.  ``awake``: DONE as soon as
-    the firmware sleeps (in idle, no interrupt waiting) or has written a byte to SBUF.
-    At DONE, what ``awake`` and ``next_event`` (``ms``: its step while awake) would say
-    is in ``st`` (AWAKE_AT_END, NEXT_AT_END): the runner asks both after every run."""
-    room = out.shape[0] - 8
-    sent = st[P.NSENT]
-    while cycles < target:
-        if awake and (st[P.NSENT] != sent or (st[P.IDLE] and P.pending(sfr, pins, st) < 0)):
-            break
-        if st[P.NOUT] >= room:
-            return pc, cycles, hold, FULL
-        if st[P.DIRTY]:
-            st[P.DIRTY] = 0
-            st[P.NEXT] = P._next_event(sfr, pins, st, ev, pc)
-        if st[P.FAULT]:
-            return pc, cycles, hold, FAULTED
-        stop = min(st[P.NEXT], target)
-        if st[P.IDLE] and P.pending(sfr, pins, st) < 0:  # asleep: on to the next event
-            cycles = max(cycles, stop)
-        else:
-            while cycles < min(st[P.NEXT], target) and not st[P.DIRTY] and not st[P.IDLE]:
-                if st[P.NOUT] >= room:
-                    return pc, cycles, hold, FULL
-                # the instructions, the interrupts, the registers' changes to the next event
-                pc, cycles, why = F.run(code, iram, sfr, xram, pins, hooks, length, clocks,
-                                        lvl, st, ev, out, pc, cycles, target, limit,
-                                        F.HOLD if hold else 0, True)
-                st[P.GIVEN] = -1
-                hold = (why & F.HOLD) != 0
-                if st[P.FAULT]:
-                    return pc, cycles, hold, FAULTED
-                if why & F.SLOW:
-                    if st[P.ASK] >= 0:
-                        return pc, cycles, hold, ASKED
-                    P._fault(st, P.F_OFF_CODE if pc >= limit else P.F_ILLEGAL, pc)
-                    return pc, cycles, hold, FAULTED
-        if cycles >= st[P.NEXT]:
-            if P.events_due(sfr, pins, st, ev, out, lvl, cycles, pc):
-                pc = 0  # the watchdog's reset
-                hold = False
-            st[P.DIRTY] = 1
-    st[P.AWAKE_AT_END] = P.awake(sfr, pins, st)
-    st[P.NEXT_AT_END] = P.next_event(sfr, pins, st, ev, cycles, pc, ms)
-    return pc, cycles, hold, DONE
 
 
 class CompiledChip:
@@ -176,21 +121,26 @@ class CompiledChip:
                                f"compiled path cannot call it (SFRs {sorted(cpu._wr)})")
         m = self._mem
         while True:
-            cpu.pc, cpu.cycles, cpu._hold, why = run_until(
+            cpu.pc, cpu.cycles, why = F.run(
                 m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], cpu._lvl, st, self._ev,
-                self._out, cpu.pc, cpu.cycles, cpu._hold, target, cpu.limit, awake,
-                self._ms)
+                self._out, cpu.pc, cpu.cycles, target, cpu.limit, F.HOLD if cpu._hold else 0,
+                True, awake, self._ms)
+            cpu._hold = bool(why & F.HOLD)
+            st[P.GIVEN] = -1
             self._drain()
-            if why == DONE:
-                self._fresh = True  # awake() and next_event() known, until an event is pushed
-                return
-            if why == ASKED:
-                addr = int(st[P.ASK])
+            if st[P.FAULT]:
+                raise CpuFault(P.FAULTS[int(st[P.FAULT])], pc=int(st[P.FAULTPC]))
+            if why & F.SLOW:
+                if st[P.ASK] < 0:  # the core's faults: code past the image, opcode 0xA5
+                    P._fault(st, P.F_OFF_CODE if cpu.pc >= cpu.limit else P.F_ILLEGAL, cpu.pc)
+                    continue
+                addr = int(st[P.ASK])  # a Python read hook's value, for one instruction
                 st[P.ASK] = -1
                 st[P.GIVEN_V] = cpu._rd[addr]()
                 st[P.GIVEN] = addr
-            elif why == FAULTED:
-                raise CpuFault(P.FAULTS[int(st[P.FAULT])], pc=int(st[P.FAULTPC]))
+            elif not why & F.FULL:
+                self._fresh = True  # awake() and next_event() known, until an event is pushed
+                return
 
     def run_awake(self, limit: int) -> None:
         """Run while the firmware is awake and has sent nothing, up to clock ``limit``."""
