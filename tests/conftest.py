@@ -3,6 +3,7 @@ from __future__ import annotations
 import json
 import os
 import selectors
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -86,10 +87,17 @@ def _compile_once() -> None:
     if fresh:
         print("tests: compiling the numba kernels and the 8051 core and chip for this clone "
               "(once)", file=sys.stderr, flush=True)
+    # the 8051's in a process of its own, beside the others here: on a slowed host each
+    # process has a share of the cores, and two compile in about the time of the longer
+    chip = subprocess.Popen([sys.executable, "-c", "from firmware_emu.mcs51 import "
+                             "fastchip; fastchip.warm_up()"], cwd=Path(__file__).parents[1]) \
+        if fresh and fast.COMPILED else None
     master.kernels.warm_up()
     sim.kernel.warm_up()
+    if chip is not None and chip.wait() != 0:
+        raise RuntimeError("the 8051 core and chip did not compile (see above)")
     if fast.COMPILED:
-        fastchip.warm_up()
+        fastchip.warm_up()  # loaded from the cache the other process wrote
     if fresh:
         print(f"tests: compiled in {time.perf_counter() - t:.0f} s", file=sys.stderr,
               flush=True)
