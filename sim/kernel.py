@@ -48,16 +48,19 @@ def cache_follows(namespace: dict[str, Any], files: list[str], name: str) -> boo
     from pathlib import Path
 
     from numba.core.dispatcher import Dispatcher
-    found = [f for f in namespace.values() if isinstance(f, Dispatcher) and f._cache is not None]
-    if not found:
+    # each compiled function's cache (numba's FunctionCache: cache_path, flush())
+    caches: list[Any] = [getattr(f, "_cache", None) for f in namespace.values()
+                         if isinstance(f, Dispatcher)]
+    caches = [c for c in caches if c is not None]
+    if not caches:
         return False
     digest = hashlib.sha256(b"".join(Path(f).read_bytes() for f in files)).hexdigest()
     try:
-        stamp = Path(found[0]._cache.cache_path) / f"{name}.sources"
+        stamp = Path(caches[0].cache_path) / f"{name}.sources"
         if stamp.exists() and stamp.read_text() == digest:
             return False
-        for f in found:
-            f._cache.flush()
+        for c in caches:
+            c.flush()
         stamp.write_text(digest)
     except OSError:  # a cache folder nobody may write: numba cannot keep anything there
         return True
