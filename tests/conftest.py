@@ -77,7 +77,7 @@ def pytest_configure(config: pytest.Config) -> None:
 def _compile_once() -> None:
     """numba's cache filled by the controller, once, before the workers start: on a fresh
     clone each worker would compile every kernel itself, side by side (the 8051 core and
-    chip alone take about 25 s of CPU here; on a slowed host each copy takes longer)."""
+    chip alone take about 18 s of CPU here; on a slowed host each copy takes longer)."""
     import master.kernels
     import sim.kernel
     from firmware_emu.mcs51 import fast, fastchip
