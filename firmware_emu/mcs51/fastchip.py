@@ -188,10 +188,13 @@ def new_chip(code: bytes, limit: int | None = None) -> Chip | CompiledChip:
     return CompiledChip(code, limit=limit) if COMPILED else Chip(code, limit=limit)
 
 
+_warm = False  # warm_up() has run in this process
+
+
 def fresh_cache() -> bool:
     """Whether the compiled core and chip are yet to be compiled in this process (their
     cache on disk was flushed at import: a fresh clone, or a change to their sources)."""
-    return bool(FRESH or F.FRESH or P.FRESH)
+    return not _warm and bool(FRESH or F.FRESH or P.FRESH)
 
 
 def warm_up() -> None:
@@ -204,6 +207,8 @@ def warm_up() -> None:
     chip.next_event()
     chip.awake()
     chip.pulses(200, 100, 2, C.P3, 3)
+    global _warm
+    _warm = True
 
 
 FRESH = P.follow_sources(globals(), __name__)  # the cache on disk, against every file's source
