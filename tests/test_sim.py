@@ -713,3 +713,32 @@ def test_delta_in_the_drive_is_counted_by_the_encoders_and_in_the_ground_is_not(
     travelled_g, counted_g = runs["ground"]
     assert travelled_g - counted_g == pytest.approx(0.1, rel=0.05)
     assert counted_g == pytest.approx(counted - 0.1, rel=0.01)
+
+
+def test_numba_caches_are_flushed_when_any_file_they_span_changes(tmp_path, monkeypatch):
+    """``kernel.cache_follows``: a compiled function's cache on disk is emptied once any
+    of the files it depends on changed, not only its own (the 8051 core calls the chip's
+    functions in another file); unchanged files leave it alone."""
+    import importlib
+
+    from sim import kernel
+    if not kernel.COMPILED:
+        pytest.skip("HIL_NO_JIT is set: nothing is compiled")
+    name = "follows_" + "".join(c if c.isalnum() else "_" for c in tmp_path.name)
+    own = tmp_path / f"{name}.py"
+    own.write_text("from numba import njit\n\n\n@njit(cache=True)\ndef f(x):\n    return x + 1\n")
+    other = tmp_path / "other.py"
+    other.write_text("K = 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    mod = importlib.import_module(name)
+    files = [str(own), str(other)]
+    assert kernel.cache_follows(vars(mod), files, name)  # no stamp yet: flushed
+    assert mod.f(1) == 2  # compiled, and saved to the cache
+    [index] = (tmp_path / "__pycache__").glob(f"{name}.f-*.nbi")
+    full = index.stat().st_size
+    assert not kernel.cache_follows(vars(mod), files, name)  # nothing changed
+    assert index.stat().st_size == full
+    other.write_text("K = 2\n")  # only the other file
+    assert kernel.cache_follows(vars(mod), files, name)
+    assert index.stat().st_size < full  # the overload is gone from the index
+    assert not kernel.cache_follows(vars(mod), files, name)

@@ -159,20 +159,19 @@ class FirmwareCore:
             self.chip.receive(b, self.clock(t))
         return self.advance(times[-1])
 
-    def next_deadline(self, keep_up: bool = True) -> float | None:
+    def next_deadline(self) -> float | None:
         """When the chip must run again for the wire: the stop bit of the byte it is
         sending (its transmit interrupt writes the next), or 1 ms on while it is awake.
         Timer interrupts that only drive pins (a PWM) run when the chip next runs, at the
-        latest every ``KEEP_UP_S`` (``keep_up``: unless the caller runs it as often):
-        the runner does not wake for each of them, and no backlog builds up for the
-        next request."""
+        latest every ``KEEP_UP_S``: the runner does not wake for each of them, and no
+        backlog builds up for the next request."""
         if self.fault is not None:
             return None
         chip = self.chip
         nxt = chip.tx_event()
         if chip.awake():
             nxt = min(nxt, chip.cpu.cycles + CLOCK_HZ // 1000)
-        elif keep_up and chip.next_event() < NEVER:  # timer interrupts: every 5 ms
+        elif chip.next_event() < NEVER:  # timer interrupts to come: keep up, every 5 ms
             nxt = min(nxt, chip.cpu.cycles + int(KEEP_UP_S * CLOCK_HZ))
         # a clock past the event: the float round trip must not land a clock short of it
         return None if nxt >= NEVER else self.time(nxt + 2) - RUN_AHEAD_S
@@ -276,15 +275,14 @@ class FirmwareBoard1(FirmwareCore):
             self._checks.append(times[-1] + 1.5 * self._period_s())
         return out
 
-    def next_deadline(self, keep_up: bool = True) -> float | None:
+    def next_deadline(self) -> float | None:
         if self.fault is not None:
             return None
         checks = self._checks
         if any(self._applied[3:]) and not checks:
             checks.append(self.world_t + self.CHECK_S)
         checks.sort()
-        # a check to come runs the chip within KEEP_UP_S: no wake-up of its own for that
-        d = super().next_deadline(keep_up=not checks)
+        d = super().next_deadline()
         if checks and (d is None or checks[0] + self.CHECK_SLACK_S < d):
             return checks[0] + self.CHECK_SLACK_S
         return d
