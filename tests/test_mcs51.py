@@ -473,6 +473,177 @@ def test_board1_firmware_watchdog_bad_checksum_and_partial_timeout():
     assert Reply.decode(raw).cerr == 1
 
 
+def test_while_board1_firmware_sends_it_runs_once_a_byte_where_the_line_frees():
+    """Each reply byte is known a byte time before its write is due: the chip runs where
+    the byte before it leaves the line (just after the WirePort's wake-up that writes it),
+    once a byte, and nothing is said about a late byte."""
+    from firmware_emu.mcs51.boards import AFTER_WRITE_S, SPIN_S, FirmwareBoard1
+    from firmware_emu.mcs51.build import image_path
+    from protocols import icd
+    from protocols.board1 import REPLY_LEN, Command
+
+    said: list[str] = []
+    fw = FirmwareBoard1(load(image_path("board1")), _Drive(), 0.0, 9600, log=said.append)
+    T = icd.t_byte(9600)
+    frame = Command(seq=1, dir1=1, pwm1=90, pwm2=90).encode()
+    times = [0.01 + (k + 1) * T for k in range(len(frame))]
+    starts = [s for _, s in fw.receive(frame, times)]
+    assert len(starts) == 1  # the first byte; its transmit interrupt writes the next
+    wakes, on_line = 0, []
+    while len(starts) < REPLY_LEN:
+        d = fw.next_deadline()
+        assert d is not None and d < times[-1] + 0.02
+        new = [s for _, s in fw.handle_timer(d)]
+        wakes += 1
+        if new:
+            on_line.append(d - starts[-1])
+            # the WirePort writes a byte at its stop bit (its wake-up SPIN_S before): this
+            # one's write is due a byte time after it became known
+            assert new[0] + T - SPIN_S - d > 0.99 * T
+        starts += new
+    # where the byte before leaves the line, or sooner where another wake-up (the bridges'
+    # check) ran the chip past its transmit interrupt
+    at_free = T - SPIN_S + AFTER_WRITE_S
+    assert max(on_line) == pytest.approx(at_free, abs=2e-7)
+    assert sum(x == pytest.approx(at_free, abs=2e-7) for x in on_line) >= REPLY_LEN - 2
+    assert wakes <= REPLY_LEN + 1  # a byte a wake-up, and the bridges' check among them
+    assert said == []
+
+
+class _CountingDrive(_Drive):
+    def __init__(self) -> None:
+        super().__init__()
+        self.asked: list[float] = []
+
+    def wheel_counts(self, t):  # noqa: ANN001, ANN201
+        self.asked.append(t)
+        return super().wheel_counts(t)
+
+
+def test_board1_firmware_asks_the_world_every_5_ms_between_commands_and_at_each():
+    """Between bytes from the line the pins follow the world every ``WORLD_EVERY_S`` (not
+    at every wake-up); a command's byte asks it at that byte, so the latch is exact."""
+    from firmware_emu.mcs51.boards import WORLD_EVERY_S, FirmwareBoard1
+    from firmware_emu.mcs51.build import image_path
+    from protocols.board1 import Command, Reply
+
+    drive = _CountingDrive()
+    fw = FirmwareBoard1(load(image_path("board1")), drive, 0.0, 9600)
+    _, _, done = _command(fw, Command(seq=1, dir1=1, pwm1=200, pwm2=200).encode(), 0.01)
+    n, t = len(drive.asked), done
+    wakes = 0
+    while t < done + 0.1:  # 100 ms of PWM, no bytes
+        d = fw.next_deadline()
+        assert d is not None
+        fw.handle_timer(d)
+        t, wakes = d, wakes + 1
+    quiet = drive.asked[n:]
+    assert wakes > len(quiet)  # asked at some wake-ups only
+    assert len(quiet) <= 0.1 / WORLD_EVERY_S + 1
+    assert all(b - a >= WORLD_EVERY_S for a, b in zip(quiet, quiet[1:], strict=False))
+    raw, _, done = _command(fw, Command(seq=2).encode(), t + 0.0013)
+    assert any(a == pytest.approx(done) for a in drive.asked)  # at the command's last byte
+    r = Reply.decode(raw)
+    assert abs(((r.enc2 - int(done * 310) + 0x8000) & 0xFFFF) - 0x8000) <= 1
+
+
+def _serve_board1(image, script, per_byte: bool = False):  # noqa: ANN001, ANN202
+    """Board I's firmware behind the runner in virtual time, the master writing ``script``
+    ((pause, bytes), ...): the bytes it sent back with their stamps, the bridges as the
+    world saw them, what the board said, its receive calls' byte times."""
+    import asyncio
+
+    from firmware_emu.mcs51.boards import FirmwareBoard1
+    from firmware_emu.runner import BoardRunner
+    from protocols.link import Clock, memory_pair, run
+    from protocols.link.wire import WirePort
+
+    said: list[str] = []
+    calls: list[list[float]] = []
+
+    class Board(FirmwareBoard1):
+        def receive(self, data, times):  # noqa: ANN001, ANN202
+            calls.append(times)
+            return super().receive(data, times)
+
+    async def main():  # noqa: ANN202
+        drive = _Drive()
+        fw = Board(image, drive, Clock.now(), 9600, log=said.append)
+        fw._per_byte = per_byte
+        emu, user = memory_pair()
+        task = asyncio.ensure_future(BoardRunner("b1", fw, WirePort(emu, 9600)).run())
+        got: list[tuple[int, float]] = []
+
+        async def read() -> None:
+            while True:
+                data, t = await user.read()
+                got.extend((b, t) for b in data)
+        reader = asyncio.ensure_future(read())
+        for pause, data in script:
+            await Clock().sleep(pause)
+            user.write(data)
+        await Clock().sleep(0.05)
+        task.cancel()
+        reader.cancel()
+        return got, drive.bridges, fw
+    got, bridges, fw = run(main, virtual=True)
+    return got, bridges, said, calls, fw
+
+
+def _master_script():  # noqa: ANN202
+    from protocols.board1 import Command
+    cmds = [Command(seq=k, dir1=1, pwm1=60 + 10 * k, pwm2=200 - 10 * k).encode()
+            for k in range(6)]
+    bad = bytearray(cmds[2])
+    bad[3] ^= 0x10
+    return [(0.01, cmds[0]), (0.02, cmds[1]), (0.02, bytes(bad)), (0.02, b"\x00" + cmds[3]),
+            (0.02, cmds[4][:3]), (0.008, cmds[4][3:]),  # a gap: the partial is dropped
+            (0.02, cmds[5] + cmds[0])]  # two back to back
+
+
+def test_board1_firmware_takes_a_command_at_its_last_byte_as_it_takes_it_byte_by_byte():
+    """The bytes before a command's last go onto the chip's queue early (one wake-up a
+    command): the same replies at the same times, the same bridges, as with a wake-up at
+    every byte, bad checksum, stray byte, partial frame and back-to-back commands included."""
+    from firmware_emu.mcs51.build import image_path
+    from protocols.board1 import REPLY_LEN
+    image = load(image_path("board1"))
+    script = _master_script()
+    ahead = _serve_board1(image, script)
+    each = _serve_board1(image, script, per_byte=True)
+    assert len(ahead[0]) == 5 * REPLY_LEN and ahead[0] == each[0]
+    # the pins are the same; the bridges as measured a few ms after each command too (at
+    # every byte the board looks more often, mid-command, and sees more transients)
+    def at(log, t):  # noqa: ANN001, ANN202
+        return [state for u, state in log if u <= t][-1:]
+    looks = [times[-1] + 0.004 for times in ahead[3]] + [1.0]
+    assert [at(ahead[1], t) for t in looks] == [at(each[1], t) for t in looks]
+    assert len({tuple(at(ahead[1], t)) for t in looks}) == 4  # 4 settings, the last twice
+    assert ahead[2] == each[2] == []
+    assert len(ahead[3]) < len(each[3]) / 2  # a quiet batch and the last byte: in use
+    assert not ahead[4]._per_byte
+
+
+def test_a_board1_firmware_that_answers_mid_frame_is_woken_at_every_byte_from_then_on():
+    """A firmware that answers bytes before a command's last (here one that echoes every
+    byte + 1) is found out at the first command, said once, and served byte by byte."""
+    from protocols import icd
+
+    got, _, said, calls, fw = _serve_board1(load(FW / "echo.ihx"), _master_script())
+    sent = b"".join(d for _, d in _master_script())
+    assert bytes(b for b, _ in got) == bytes((b + 1) & 0xFF for b in sent)
+    assert fw._per_byte
+    assert "board I firmware answered before a command's last byte: woken at every byte " \
+           "from now on" in said
+    # from the second command on, each echo starts within the firmware's latency of the
+    # byte it answers (its stop bit): none late
+    n0 = len(_master_script()[0][1])
+    rx = [t for times in calls for t in times]
+    T = icd.t_byte(9600)
+    lag = [t - T - r for (_, t), r in zip(got[n0:], rx[n0:], strict=True)]
+    assert len(lag) >= 30 and 0 <= min(lag) and max(lag) < icd.FW_LATENCY_LIMIT_S
+
+
 def test_a_firmware_uart_at_another_rate_than_the_line_is_said_once():
     from firmware_emu.mcs51.boards import FirmwareBoard2
     from firmware_emu.mcs51.build import image_path

@@ -3,11 +3,13 @@ are (``firmware_emu/runner.py``), so the rig's runner, WirePort pacing and fault
 
 Time: the chip's clock 0 is the rig's start; a byte from the line reaches the chip at
 its stop bit, and each byte the firmware writes to SBUF goes to the WirePort with the
-start time the chip gave it.  The chip may run ``RUN_AHEAD_S`` past the loop's present
-so that a byte the firmware writes in its transmit interrupt is known before its start
-bit is due; the world is never asked about a time later than the present (a sensor read
-in the run-ahead sees the present).  A firmware still awake then (its main loop at work)
-runs on, up to ``AWAKE_AHEAD_S``, until it sleeps or sends.  A request that arrives while
+start time the chip gave it.  While it sends, the chip runs when the byte on the line
+ends (in the loop wake-up that writes that byte to the port): the byte its transmit
+interrupt writes next is known then, a byte time before the WirePort writes it.  The
+chip may run ``RUN_AHEAD_S`` past the loop's present; the world is never asked about a
+time later than the present (a sensor read in the run-ahead sees the present).  A
+firmware still awake then (its main loop at work) runs on, up to ``AWAKE_AHEAD_S``,
+until it sleeps or sends.  A request that arrives while
 the chip is ahead is delivered at the chip's clock: up to ``RUN_AHEAD_S`` late
 (``AWAKE_AHEAD_S`` behind a busy main loop), never early.
 
@@ -24,7 +26,10 @@ import sys
 from collections.abc import Callable
 
 from firmware_emu.backend import DriveBackend, SensorBackend
+from protocols.board1 import command_deframer
 from protocols.errors import ConfigError
+from protocols.icd import t_byte
+from protocols.link.clock import DEFAULT_SPIN_S as SPIN_S
 
 from . import cpu as C
 from . import fast
@@ -36,13 +41,22 @@ from .ihex import Image
 Output = tuple[bytes, float]
 RUN_AHEAD_S = 0.0002
 AWAKE_AHEAD_S = 0.002  # how far an awake firmware may run ahead to its next byte or sleep
+#: the chip's wake-up while it sends is this much after the WirePort's, to write the byte
+#: on the line: the same loop wake-up, the write first (asyncio runs its due timers in
+#: the order of their times; the chip first delayed each write by its run, 30-40 us)
+AFTER_WRITE_S = 1e-6
 KEEP_UP_S = 0.005  # a chip with timer interrupts runs at least this often (no backlog)
+#: between bytes from the line the world drives the pins at least this often: the
+#: sensors' pulses of each stretch spread over the next one, up to this late, none lost
+#: and every count exact at each byte (where a firmware latches them); asked at every
+#: wake-up (a byte sent, 1 ms apart), the world's 1 ms steps were a tenth of the rig's CPU
+WORLD_EVERY_S = 0.005
 UART_TOLERANCE = 0.02  # not ICD: two UARTs' rates apart by more than 2 % garble their bytes
 
 
 PROBE_S = 0.05
 #: what the rig says when it runs firmware (docs/firmware.md has the figures)
-SPEED_NOTE = ("--firmware: the rig takes about a third of a core while the robot drives "
+SPEED_NOTE = ("--firmware: the rig takes about a fifth of a core while the robot drives "
               "(docs/firmware.md)")
 
 
@@ -76,6 +90,9 @@ class FirmwareCore:
         self.fault: CpuFault | None = None
         self._sent = 0
         self._baud_said = False
+        self._batches = 0  # batches of bytes sent (_check_baud)
+        self._t_byte = t_byte(baud)  # the line's byte time
+        self._late_said = False
         self.world_t = t0  # the latest time the world was asked about
         self._counts = [0, 0]  # counts the pulses have delivered, per axis
         self._b = [1, 1]  # the B pins' levels
@@ -136,8 +153,11 @@ class FirmwareCore:
     def advance(self, t: float) -> list[Output]:
         """Run to ``t`` plus the run-ahead; a firmware still awake then (its main loop at
         work, not yet asleep in idle mode) runs on until it sleeps or sends a byte, up to
-        ``AWAKE_AHEAD_S``: what it computes does not depend on inputs to come."""
-        self.world_until(t)
+        ``AWAKE_AHEAD_S``: what it computes does not depend on inputs to come.  The world
+        is asked about ``t`` where it was last asked ``WORLD_EVERY_S`` ago or more (and at
+        every byte from the line, ``receive``)."""
+        if t - self.world_t >= WORLD_EVERY_S:
+            self.world_until(t)
         if not self._run(self.clock(t + RUN_AHEAD_S)):
             return []
         if self.chip.awake() and len(self.chip.sent) == self._sent:
@@ -146,7 +166,7 @@ class FirmwareCore:
             except CpuFault as e:
                 self._stopped(e)
                 return []
-        return self._outputs()
+        return self._outputs(t)
 
     def receive(self, data: bytes, times: list[float]) -> list[Output]:
         """Each byte at its stop bit (an event on the chip's queue, taken at its clock:
@@ -160,26 +180,34 @@ class FirmwareCore:
         return self.advance(times[-1])
 
     def next_deadline(self) -> float | None:
-        """When the chip must run again for the wire: the stop bit of the byte it is
-        sending (its transmit interrupt writes the next), or 1 ms on while it is awake.
-        Timer interrupts that only drive pins (a PWM) run when the chip next runs, at the
+        """When the chip must run again for the wire: where the byte it is sending leaves
+        the line (``SPIN_S`` before, at the WirePort's own wake-up to write that byte, and
+        just after it: one loop wake-up does both, the write first; the byte the transmit
+        interrupt writes is then known a byte time before its own write), or 1 ms on
+        while it is awake.  Timer
+        interrupts that only drive pins (a PWM) run when the chip next runs, at the
         latest every ``KEEP_UP_S``: the runner does not wake for each of them, and no
         backlog builds up for the next request."""
         if self.fault is not None:
             return None
         chip = self.chip
-        nxt = chip.tx_event()
+        own = NEVER
         if chip.awake():
-            nxt = min(nxt, chip.cpu.cycles + CLOCK_HZ // 1000)
+            own = chip.cpu.cycles + CLOCK_HZ // 1000
         elif chip.next_event() < NEVER:  # timer interrupts to come: keep up, every 5 ms
-            nxt = min(nxt, chip.cpu.cycles + int(KEEP_UP_S * CLOCK_HZ))
+            own = chip.cpu.cycles + int(KEEP_UP_S * CLOCK_HZ)
         # a clock past the event: the float round trip must not land a clock short of it
-        return None if nxt >= NEVER else self.time(nxt + 2) - RUN_AHEAD_S
+        dl = None if own >= NEVER else self.time(own + 2) - RUN_AHEAD_S
+        done = chip.tx_done()
+        if done < NEVER:
+            tx = self.time(done) - SPIN_S + AFTER_WRITE_S
+            dl = tx if dl is None or tx < dl else dl
+        return dl
 
     def handle_timer(self, now: float) -> list[Output]:
         return self.advance(now)
 
-    def _outputs(self) -> list[Output]:
+    def _outputs(self, now: float) -> list[Output]:
         chip = self.chip
         for port in (C.P1, C.P2, C.P3):  # nobody reads them: not kept over a long run
             del chip.port_log[port][:]
@@ -190,10 +218,24 @@ class FirmwareCore:
         del sent[:]
         self._sent = 0
         self._check_baud()
-        return [(bytes([b]), self.time(at)) for b, at in new]
+        out = [(bytes([b]), self.time(at)) for b, at in new]
+        if out[0][1] + self._t_byte - SPIN_S < now:  # its write was due before it was known
+            self._late(out[0][1], now)
+        return out
+
+    def _late(self, start: float, now: float) -> None:
+        """A byte known only after its write was due (the WirePort sends it at once, late):
+        said once."""
+        if not self._late_said:
+            self._late_said = True
+            self.log(f"{self.name} firmware: a byte that started at {start:.6f} s was known "
+                     f"only at {now:.6f} s: sent late")
 
     def _check_baud(self) -> None:
-        if self._baud_said:
+        """Whether the firmware's UART runs at the line's rate: at its first bytes, then
+        at every 32nd batch it sends (a firmware may set its rate up again)."""
+        self._batches += 1
+        if self._baud_said or self._batches % 32 != 1:
             return
         rate = self.chip.baud
         if rate is None:
@@ -260,6 +302,11 @@ class FirmwareBoard1(FirmwareCore):
         self._p0 = 0xFF
         self._edges: list[list[tuple[int, int]]] = [[], []]  # per channel: (clock, level)
         self._rise: list[int] = []  # the last rising edges, both channels', in time order
+        self._per = CLOCK_HZ // 1000  # the PWM period (_measured_period), at each fold
+        #: the master's bytes as ICD 2 frames them: which byte completes a command (the
+        #: chip runs at that one's time; those before it go onto its queue early)
+        self._hint = command_deframer()
+        self._per_byte = False  # every byte at its own time (the firmware answered early)
 
     def world_until(self, t: float) -> None:
         if t <= self.world_t:
@@ -269,18 +316,58 @@ class FirmwareBoard1(FirmwareCore):
         self.pulses(start, end, ((-left, 2, 4), (right, 3, 5)))
         self.world_t = t
 
+    # -- bytes from the line: one wake-up a command, where its framing allows -------------
+    def acts_on(self, b: int) -> bool:
+        return self._per_byte or self._hint.completes(b)
+
+    def quiet(self, data: bytes) -> int:
+        return 0 if self._per_byte else self._hint.quiet(data)
+
     def receive(self, data: bytes, times: list[float]) -> list[Output]:
-        out = super().receive(data, times)
+        """A byte that only extends a command (ICD 2's framing: ``acts_on``, ``quiet``)
+        comes before its time and goes onto the chip's queue at its own clock; the chip
+        runs through it with the byte that completes the command, at that one's time.  A
+        firmware that answers such a byte (its reply late) is woken at every byte from
+        then on."""
+        if self._per_byte or self.fault is not None:
+            out = super().receive(data, times)
+        else:
+            hint = self._hint
+            k = 0
+            while k < len(data) and not hint.completes(data[k]):
+                hint.feed_byte(data[k], times[k])
+                self.chip.receive(data[k], self.clock(times[k]))
+                k += 1
+            out = []
+            if k < len(data):
+                for b, t in zip(data[k:], times[k:], strict=True):
+                    hint.feed_byte(b, t)
+                out = super().receive(data[k:], times[k:])
+                if out and out[0][1] < times[-1]:  # it answered a byte before the last
+                    self._mid_frame()
+            elif k:
+                return []
         if times:
             self._checks.append(times[-1] + 1.5 * self._period_s())
         return out
+
+    def _late(self, start: float, now: float) -> None:
+        super()._late(start, now)
+        if self._hint.holding:  # it answered bytes queued ahead of their time
+            self._mid_frame()
+
+    def _mid_frame(self) -> None:
+        if not self._per_byte:
+            self._per_byte = True
+            self.log("board I firmware answered before a command's last byte: woken at "
+                     "every byte from now on")
 
     def next_deadline(self) -> float | None:
         if self.fault is not None:
             return None
         checks = self._checks
         if any(self._applied[3:]) and not checks:
-            checks.append(self.world_t + self.CHECK_S)
+            checks.append(self.time(self.chip.cpu.cycles) + self.CHECK_S)
         checks.sort()
         d = super().next_deadline()
         if checks and (d is None or checks[0] + self.CHECK_SLACK_S < d):
@@ -310,8 +397,9 @@ class FirmwareBoard1(FirmwareCore):
             self._p0 = v
         del log[:]  # folded: the port's log does not grow over a run
         del rise[:-16]
+        self._per = self._measured_period()
         # the edges of the last 8 periods kept (at most 50 ms), enough for any window
-        horizon = self.chip.cpu.cycles - min(CLOCK_HZ // 20, 8 * self._period())
+        horizon = self.chip.cpu.cycles - min(CLOCK_HZ // 20, 8 * self._per)
         for e in self._edges:
             drop = 0
             while len(e) - drop > 4 and e[drop + 1][0] < horizon:
@@ -322,6 +410,10 @@ class FirmwareBoard1(FirmwareCore):
         return self._rise
 
     def _period(self) -> int:
+        """The PWM period in clocks, as the last fold measured it."""
+        return self._per
+
+    def _measured_period(self) -> int:
         """The PWM period in clocks: the shortest recent interval between rising edges of
         either channel (a channel at 0 or 255 has none; a stop makes a long one), 1 ms
         until there are two."""

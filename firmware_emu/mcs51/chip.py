@@ -210,6 +210,11 @@ class Chip:
         """The clock of the stop bit of the byte being sent (TI), NEVER if none."""
         return self._ti_at
 
+    def tx_done(self) -> int:
+        """The clock the byte being sent leaves the line (its stop bit's end), NEVER if
+        none: where the next byte may start."""
+        return self._tx_busy_until if self._ti_at < NEVER else NEVER
+
     def next_event(self) -> int:
         """The clock by which the chip must run again without input: its next event, and
         within a millisecond while it is awake (a firmware that polls instead of sleeping

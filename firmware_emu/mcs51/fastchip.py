@@ -176,6 +176,10 @@ class CompiledChip:
     def tx_event(self) -> int:
         return int(self._st[P.TIAT])
 
+    def tx_done(self) -> int:
+        st = self._st
+        return int(st[P.TXBUSY]) if st[P.TIAT] < P.NEVER else P.NEVER
+
     def next_event(self) -> int:
         if self._fresh:
             return int(self._st[P.NEXT_AT_END])
