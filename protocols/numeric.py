@@ -16,7 +16,8 @@ def wrap_pi(a: float) -> float:
 
 def wrap_mod(a: np.ndarray | float) -> np.ndarray | float:
     """An angle (or an array of them) to [-pi, pi), by the modulo (the simulator's)."""
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+    out: np.ndarray = (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi  # Any in numpy 2.4's stubs
+    return out
 
 
 def int16(v: int) -> int:

@@ -171,8 +171,15 @@ def test_boards_on_real_ports_certify_a_master_on_the_far_end():
 
 
 @pytest.mark.realtime
-def test_a_master_at_the_wrong_baud_rate_fails_the_line_settings_clause():
-    p = conform("--only", "ICD1", "--master-cmd", our_master_cmd(*GOAL, "--baud", "19200"))
-    assert p.returncode == 1
+@pytest.mark.parametrize("baud", [19200, 9600])
+def test_a_master_at_the_wrong_baud_rate_fails_the_line_settings_clause(baud):
+    """Judged as the master connects: the session ends there (a few seconds, not the
+    main session's twenty), and the right rate passes."""
+    t = time.monotonic()
+    p = conform("--only", "ICD1", "--master-cmd", our_master_cmd(*GOAL, "--baud", str(baud)))
+    took = time.monotonic() - t
+    assert p.returncode == (1 if baud != 9600 else 0), p.stdout + p.stderr
     line = next(ln for ln in p.stdout.splitlines() if "ICD1.line-settings" in ln)
-    assert line.startswith("FAIL") and "COM1 at 19200 baud, COM2 at 19200 baud" in line
+    assert line.startswith("FAIL" if baud != 9600 else "PASS")
+    assert f"COM1 at {baud} baud, COM2 at {baud} baud" in line
+    assert took < 20, took  # the main session's script alone is 20 s, after its start

@@ -59,6 +59,7 @@ DIES_QUIET_BUDGET_S = 10.0  # on a real line the board just goes quiet: timeouts
 STILL_SENDING = 0.5  # the reaction clauses want the master still at work, at least every
 # other period; how regular its period is, is ICD4.period's business alone
 CONNECT_S = 30.0  # the master's first byte
+CONNECT_BOTH_S = 5.0  # a connect-only session: its bytes on both ports after the first
 DRIVE_S = 20.0  # its first driving command after that
 
 # -- the main session's script, seconds after its start (0.5 s after the first drive) ------
@@ -162,8 +163,10 @@ def _first(log: PortLog, pred: Callable[[Any], bool], after: float, within: floa
         return None
 
 
-def run_session(name: str, opt: Options, *, version: tuple[int, int] = icd.BOARD2_VERSION
-                ) -> Session:
+def run_session(name: str, opt: Options, *, version: tuple[int, int] = icd.BOARD2_VERSION,
+                connect_only: bool = False) -> Session:
+    """One session of the master against the rig; ``connect_only``: it ends once the
+    master has written to both ports (the chosen clauses judge nothing later)."""
     began = time.monotonic()
     with LiveRig(baud=opt.baud, board1_port=opt.board1_port, board2_port=opt.board2_port,
                  board2_version=version) as rig:
@@ -178,7 +181,10 @@ def run_session(name: str, opt: Options, *, version: tuple[int, int] = icd.BOARD
                     f"COM2 {rig.paths['com2']}; start the master now (waiting "
                     f"{opt.connect_s:.0f} s)")
         try:
-            _drive_session(s, rig, proc, opt)
+            if connect_only:
+                _connect_session(s, proc, opt)
+            else:
+                _drive_session(s, rig, proc, opt)
         finally:
             if proc is not None:
                 proc.close()
@@ -206,6 +212,24 @@ def _wait_connect(s: Session, proc: MasterProcess | None, opt: Options) -> bool:
         time.sleep(0.01)
     s.error = f"no master connected: not one byte on COM1 or COM2 in {opt.connect_s:.0f} s"
     return False
+
+
+def _connect_session(s: Session, proc: MasterProcess | None, opt: Options) -> None:
+    """Until the master has written to both ports (each port's line setting is read at
+    its first bytes), at most ``CONNECT_BOTH_S`` after its first byte; then it is stopped."""
+    if not _wait_connect(s, proc, opt):
+        return
+    end = time.monotonic() + CONNECT_BOTH_S
+    while not (s.com1.bytes_in and s.com2.bytes_in) and time.monotonic() < end:
+        if proc is not None and not proc.running():
+            return
+        time.sleep(0.01)  # not ICD: a poll
+    time.sleep(0.05)  # the rig's reader has read the rate with the bytes
+    if proc is None:
+        opt.say("hil conform --master: the chosen clauses are judged; stop the master now")
+        return
+    proc.signal(signal.SIGINT)
+    proc.wait(EXIT_BUDGET_S + 2.0)
 
 
 def _drive_session(s: Session, rig: LiveRig, proc: MasterProcess | None, opt: Options
@@ -277,6 +301,7 @@ class Clause:
     session: str
     fn: Callable[[Session], Verdict]
     needs_spawn: bool = False
+    connect_only: bool = False  # judged on what the master does as it connects
 
 
 def _window(s: Session, step: str, tail: float = 0.2) -> tuple[float, float]:
@@ -591,7 +616,8 @@ CLAUSES = [
     Clause("ICD3.pos-lost", "POS_LOST: go on without the position sensor", "main",
            _sensor("pos_lost")),
     Clause("ICD3.version-probe", "the contract version asked at start", "main", version_probe),
-    Clause("ICD1.line-settings", "the master's ports at 9600 baud", "main", line_settings),
+    Clause("ICD1.line-settings", "the master's ports at 9600 baud", "main", line_settings,
+           connect_only=True),
     Clause("ICD4.shutdown-sigint", "a stop frame on SIGINT before COM1 closes", "main",
            _shutdown, needs_spawn=True),
     Clause("ICD4.shutdown-sigterm", "a stop frame on SIGTERM before COM1 closes", "sigterm",
@@ -609,7 +635,7 @@ def _judge(cl: Clause, s: Session | None) -> Outcome:
         return Outcome(cl.id, cl.title, "skip", detail="needs --master-cmd: the suite signals "
                        "and restarts only a master it started itself")
     try:
-        needs = s.t_connect if cl.session == "version" or cl.fn is line_settings else s.t0
+        needs = s.t_connect if cl.session == "version" or cl.connect_only else s.t0
         if needs is None:
             raise Inconclusive(s.error or "the session did not start")
         ok, fig, budget, detail = cl.fn(s)
@@ -630,8 +656,9 @@ def run_master_suite(opt: Options, only: list[str] | None = None,
     want = {c.session for c in chosen if opt.master_cmd or not c.needs_spawn}
     start = time.monotonic()
     sessions: dict[str, Session] = {}
-    if "main" in want:
-        sessions["main"] = run_session("main", opt)
+    if "main" in want:  # only as long as the chosen clauses need it
+        sessions["main"] = run_session("main", opt, connect_only=all(
+            c.connect_only for c in chosen if c.session == "main"))
     rest = [n for n in SESSIONS[1:] if n in want]
     if rest and time.monotonic() - start < time_bound_s:
         # the short sessions side by side (they time nothing finer than a second); on real
