@@ -116,13 +116,20 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     # other: at most two timing tests share the host, whose processes mostly block (the
     # rig and the master at SCHED_FIFO), while the virtual-time tests fill the workers' gaps
     # at SCHED_IDLE.  One group alone made the suite as long as the real-time tests' sum
-    # (450 s here of 590 s of test time); a slow host still runs them in one group
-    # (SLOW_HOST_TENTH_S; HIL_RT_GROUPS=1 or 2 to choose)
+    # (450 s here of 590 s of test time); a slow host runs its timing tests in one group
+    # (SLOW_HOST_TENTH_S; HIL_RT_GROUPS=1 or 2 to choose), and the real-time tests that
+    # judge no timing (marked untimed) in the other, their processes at normal priority
+    # (HIL_NO_RT, _untimed_tests_yield_to_the_timing_ones): one group of all was the
+    # suite's whole wall time (347 s of test time of 420, HIL_RT_GROUPS=1 on a quiet
+    # host), the other worker idle
     two = os.environ.get("HIL_RT_GROUPS", "2") != "1"
     for item in items:
         if "realtime" in item.keywords:
             module = item.nodeid.split("::", 1)[0].rsplit("/", 1)[-1]
-            group = "realtime-b" if two and module in REALTIME_B else "realtime-a"
+            if two:
+                group = "realtime-b" if module in REALTIME_B else "realtime-a"
+            else:
+                group = "realtime-b" if "untimed" in item.keywords else "realtime-a"
             item.add_marker(pytest.mark.xdist_group(group))
     # the slow virtual-time tests (the experiments' controls and reports, the virtual fault
     # soaks: 28 tests, about 9 minutes of CPU here) run with --slow, HIL_SLOW=1 or when
@@ -138,6 +145,32 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         for mark, skip in skips.items():
             if mark in item.keywords:
                 item.add_marker(skip)
+
+
+def _untimed_on_a_slow_host(item: pytest.Item) -> bool:
+    return (os.environ.get("HIL_RT_GROUPS") == "1" and "untimed" in item.keywords
+            and "realtime" in item.keywords)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """On a slow host (one group of timing tests, HIL_RT_GROUPS=1) an untimed real-time
+    test runs beside them: the processes it starts stay at normal priority (HIL_NO_RT),
+    so that the timing test's rig and master at SCHED_FIFO preempt them as they preempt
+    everything else, and neither spins past the kernel's pty worker.  Set before its
+    fixtures (a module's fixture may start the run its tests read), unset after it."""
+    if _untimed_on_a_slow_host(item) and "HIL_NO_RT" not in os.environ:
+        os.environ["HIL_NO_RT"] = "1"
+        item.stash[_NO_RT_SET] = True
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_runtest_teardown(item: pytest.Item) -> None:
+    if item.stash.get(_NO_RT_SET, False):
+        os.environ.pop("HIL_NO_RT", None)
+
+
+_NO_RT_SET = pytest.StashKey[bool]()
 
 
 @pytest.fixture(autouse=True)

@@ -15,6 +15,7 @@ from .processes import ROOT, hil
 pytestmark = pytest.mark.realtime
 
 
+@pytest.mark.untimed
 def test_run_can_summary_keys_and_bus_log(tmp_path):
     p = hil("run", "--can", "--json", "--time-limit", "4", "--out", str(tmp_path / "r"))
     assert p.returncode == 3, p.stderr  # 4 s is not enough to reach (0.5, 9) m

@@ -84,6 +84,7 @@ def test_every_bench_json_names_its_host():
     assert f"calibration loop {host['calibration_s']:.2f} s" in q.stderr
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 def test_bench_start_stamps_spawn_to_the_first_driving_command_on_the_wire():
     p = hil("bench", "start", "--starts", "1", "--json", timeout=180)
@@ -173,6 +174,7 @@ def test_a_missing_port_is_a_runtime_error_and_json_still_prints(tmp_path):
     assert d["goal_reached"] is False and d["reason"].startswith("error: --com1")
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 def test_run_from_a_folder_of_ones_own_time_limit_and_paths(tmp_path):
     """--scenario ./myscen.toml and --out myrun are the user's, relative to where they
@@ -202,6 +204,7 @@ def test_run_from_a_folder_of_ones_own_time_limit_and_paths(tmp_path):
     assert run_dir.name.endswith("-default") and (run_dir / "summary.json").is_file()
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 def test_run_that_gives_up_exits_1_with_its_summary(tmp_path):
     """Board I hangs for good 4 s after the rig started (the master drives by then, a fresh

@@ -61,6 +61,7 @@ def test_negative_controls_fail_exactly_the_right_clauses(rig_args, expected):
     assert failed == expected, [(o.id, o.figure, o.detail) for o in out if o.status == "fail"]
 
 
+@pytest.mark.untimed
 def test_ports_that_do_not_answer_fail_fast_per_clause():
     fds = [os.openpty() for _ in range(2)]
     try:

@@ -83,6 +83,7 @@ def test_a_broken_master_fails_exactly_its_clauses(defect):
     assert failed == EXPECTED[defect], out
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 def test_a_master_that_never_connects_gets_one_line_per_clause_quickly():
     t0 = time.monotonic()
@@ -95,6 +96,7 @@ def test_a_master_that_never_connects_gets_one_line_per_clause_quickly():
     assert all("not one byte on COM1 or COM2 in 2 s" in ln for ln in lines), lines
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 def test_a_master_that_dies_at_once_is_named_with_its_words():
     p = conform("--master-cmd", "sh -c 'echo cannot open the ports >&2; exit 3' {com1} {com2}")
@@ -170,6 +172,7 @@ def test_boards_on_real_ports_certify_a_master_on_the_far_end():
     assert "giving up" in dies and "within 10 s" in dies
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 @pytest.mark.parametrize("baud", [19200, 9600])
 def test_a_master_at_the_wrong_baud_rate_fails_the_line_settings_clause(baud):

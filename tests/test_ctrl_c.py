@@ -19,7 +19,7 @@ from protocols.pcapng import TO_BOARD, read_pcapng
 from .processes import ROOT
 from .ttyrun import TtyRun
 
-pytestmark = pytest.mark.realtime
+pytestmark = [pytest.mark.realtime, pytest.mark.untimed]
 HIL = [str(Path(__import__("sys").executable)), "-m", "tools.cli"]
 
 

@@ -354,6 +354,7 @@ def test_one_percent_drops_and_flips_on_both_ports_over_ptys(tmp_path):
     assert len(faults) > 20 and {e["fault"] for e in faults} == {"flip", "drop"}
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 def test_killing_the_rig_mid_run_is_reported(tmp_path):
     with RigProcess() as rig:
@@ -413,6 +414,7 @@ async def test_ctrl_c_puts_a_stop_frame_on_the_wire():
         await rig.stop()
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 def test_swapped_ports_are_recognised():
     with RigProcess() as rig:

@@ -67,6 +67,7 @@ def test_the_rig_honours_the_baud_rate_the_client_set_and_says_so():
     assert said.count("19200 baud") == 1  # once per change, not per byte
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 def test_a_second_master_on_held_ports_exits_2_naming_the_holder(tmp_path):
     with RigChild("--no-vision") as rig:

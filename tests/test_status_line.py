@@ -40,6 +40,7 @@ def _run_on_tty(tmp_path, *extra: str) -> str:
         os.close(m)
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 def test_on_a_terminal_one_line_is_rewritten_in_place(tmp_path):
     out = _run_on_tty(tmp_path)
@@ -51,6 +52,7 @@ def test_on_a_terminal_one_line_is_rewritten_in_place(tmp_path):
     assert "hil run: scenario default" in out  # the ordinary messages still come through
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 def test_quiet_or_not_a_terminal_draws_no_line(tmp_path):
     out = _run_on_tty(tmp_path, "--quiet")

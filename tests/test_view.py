@@ -52,6 +52,7 @@ def viewed_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     return out, json.loads(p.stdout)
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 def test_a_viewed_run_leaves_a_recording_with_one_pose_per_telemetry_row(viewed_run):
     out, summary = viewed_run
@@ -73,6 +74,7 @@ def test_a_viewed_run_leaves_a_recording_with_one_pose_per_telemetry_row(viewed_
     assert faults > 0 and n["/links/events"] >= faults
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 def test_hil_view_rebuilds_an_older_folder_and_export_writes_mcap(viewed_run, tmp_path,
                                                                    capsys):
@@ -192,6 +194,7 @@ def test_a_drawn_viewer_is_told_from_an_empty_one():
     assert blank["world"] == c["world"] and max(blank[f"panel {k}"] for k in range(4)) < 100
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 @pytest.mark.slow  # headless Chromium: 20 s here, 62 s on a slowed host; CI runs it
 def test_the_web_viewer_draws_the_run_in_headless_chromium(viewed_run, tmp_path):
@@ -224,6 +227,7 @@ def test_the_web_viewer_draws_the_run_in_headless_chromium(viewed_run, tmp_path)
         p.wait(10)
 
 
+@pytest.mark.untimed
 @pytest.mark.realtime
 def test_the_can_run_is_drawn_from_its_frames(tmp_path):
     """hil run --can --view save: NAV_POSE frames as the estimate (one pose each),
