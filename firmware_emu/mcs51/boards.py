@@ -9,15 +9,17 @@ interrupt writes next is known then, a byte time before the WirePort writes it. 
 chip may run ``RUN_AHEAD_S`` past the loop's present; the world is never asked about a
 time later than the present (a sensor read in the run-ahead sees the present).  A
 firmware still awake then (its main loop at work) runs on, up to ``AWAKE_AHEAD_S``,
-until it sleeps or sends.  A request that arrives while
-the chip is ahead is delivered at the chip's clock: up to ``RUN_AHEAD_S`` late
-(``AWAKE_AHEAD_S`` behind a busy main loop), never early.
+until it sleeps or sends.  A request that arrives while the chip is ahead is delivered
+at the chip's clock: up to ``RUN_AHEAD_S`` late (``AWAKE_AHEAD_S`` behind a busy main
+loop), never early.  Board I's chip takes a command at its last byte, the bytes before
+it queued at their own stop bits (``FirmwareBoard1.receive``).
 
 Board II's world, behind the pins (the ICD names the ports; the rest is ours, in
 docs/firmware.md): the compass on P1, high byte (bit 7 not ready, bits 3-0 HDG 11-8)
 while P2.0 is high, low byte while low; the position sensor's lead/lag pulses, A on
 INT0 (X) and INT1 (Y), B on P3.4 and P3.5, high at A's falling edge for +1, spread
-evenly over each stretch of time the chip runs; POS_LOST on P2.1.
+evenly over each stretch between two looks at the world (at each request, else at most
+``WORLD_EVERY_S`` apart); POS_LOST on P2.1.
 """
 
 from __future__ import annotations
@@ -181,13 +183,12 @@ class FirmwareCore:
 
     def next_deadline(self) -> float | None:
         """When the chip must run again for the wire: where the byte it is sending leaves
-        the line (``SPIN_S`` before, at the WirePort's own wake-up to write that byte, and
-        just after it: one loop wake-up does both, the write first; the byte the transmit
-        interrupt writes is then known a byte time before its own write), or 1 ms on
-        while it is awake.  Timer
-        interrupts that only drive pins (a PWM) run when the chip next runs, at the
-        latest every ``KEEP_UP_S``: the runner does not wake for each of them, and no
-        backlog builds up for the next request."""
+        the line (the WirePort writes a byte at its stop bit, waking ``SPIN_S`` before;
+        the chip runs just after that write, in the same loop wake-up, and the byte its
+        transmit interrupt writes next is known a byte time before its own write), or
+        1 ms on while it is awake.  Timer interrupts that only drive pins (a PWM) run
+        when the chip next runs, at the latest every ``KEEP_UP_S``: the runner does not
+        wake for each of them, and no backlog builds up for the next request."""
         if self.fault is not None:
             return None
         chip = self.chip
