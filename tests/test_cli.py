@@ -69,6 +69,27 @@ HOST_KEYS = {"cpu", "cores", "cores_usable", "python", "implementation", "machin
              "calibration_loop", "calibration_s", "sched_fifo", "no_rt"}
 
 
+def test_the_calibration_loop_runs_at_normal_priority_from_a_fifo_bench(monkeypatch):
+    """A bench at SCHED_FIFO preempts whatever else runs: its calibration loop would say
+    the host is faster than it is.  The loop drops to normal priority, then back."""
+    from protocols.link.clock import realtime_priority
+    from tools.bench import host
+    seen: list[int] = []
+    clock = time.perf_counter
+
+    def spy() -> float:
+        seen.append(os.sched_getscheduler(0))
+        return clock()
+    with realtime_priority() as raised:
+        if not raised:
+            pytest.skip("SCHED_FIFO is not permitted here")
+        monkeypatch.setattr(host.time, "perf_counter", spy)
+        assert host.calibration_loop_s(repeat=1) > 0
+        monkeypatch.undo()
+        assert os.sched_getscheduler(0) == os.SCHED_FIFO  # given back
+    assert seen and set(seen) == {os.SCHED_OTHER}
+
+
 def test_every_bench_json_names_its_host():
     """The figures compare across machines only with the host beside them: the calibration
     loop's time among them.  In this process: the loop runs once (1-3 s), for both."""

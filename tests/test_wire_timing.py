@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from protocols.link import PtyTransport
+from protocols.link.clock import realtime_priority
 from protocols.link.wire import WirePort
 
 pytestmark = pytest.mark.realtime
@@ -50,11 +51,15 @@ async def _exchange_series(baud: int, n_req: int, n_rep: int, rounds: int, t_fw:
                 port.send(bytes(range(0x40, 0x40 + n_rep)), times[-1] + t_fw)
 
     task = loop.create_task(board())
-    try:
-        res = await run_client(emu.path, bytes(n_req), n_rep, rounds)
-    finally:
-        task.cancel()
-        emu.close()
+    # the board at SCHED_FIFO where permitted, as the rig runs: at normal priority, beside
+    # busy loops (HOGS=5 .ci/slow-host, calibration loop 4.4 s) its writes bunched and the
+    # median spacing at 19200 came out 0.48-0.50 ms of 0.52 in three attempts
+    with realtime_priority():
+        try:
+            res = await run_client(emu.path, bytes(n_req), n_rep, rounds)
+        finally:
+            task.cancel()
+            emu.close()
     early, spacings = [], []
     T = port.t_byte
     for r in res:

@@ -20,14 +20,24 @@ CALIBRATION_LOOP = "s = 0; for i in range(10_000_000): s += i"
 
 def calibration_loop_s(repeat: int = 2) -> float:
     """The loop as ``python3 -c`` runs it: at module level, its names globals (inside a
-    function, as locals, it runs about 4x faster and would not compare)."""
+    function, as locals, it runs about 4x faster and would not compare); at normal
+    priority, whatever the calling thread's (a bench at SCHED_FIFO measured 0.96 s on a
+    host whose loop took 2.5 s beside busy loops: it preempted them)."""
     code = compile(CALIBRATION_LOOP.replace("; ", "\n").replace(": s", ":\n    s"),
                    "<calibration>", "exec")
-    best = float("inf")
-    for _ in range(repeat):
-        t = time.perf_counter()
-        exec(code, {})  # noqa: S102 - our own constant
-        best = min(best, time.perf_counter() - t)
+    was = None
+    if sched_fifo_now():
+        was = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    try:
+        best = float("inf")
+        for _ in range(repeat):
+            t = time.perf_counter()
+            exec(code, {})  # noqa: S102 - our own constant
+            best = min(best, time.perf_counter() - t)
+    finally:
+        if was is not None:
+            os.sched_setscheduler(0, *was)
     return best
 
 
