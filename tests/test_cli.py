@@ -83,6 +83,7 @@ def test_the_calibration_loop_runs_at_normal_priority_from_a_fifo_bench(monkeypa
     with realtime_priority() as raised:
         if not raised:
             pytest.skip("SCHED_FIFO is not permitted here")
+        monkeypatch.setattr(host, "CALIBRATION_LOOP", "s = 0; for i in range(1000): s += i")
         monkeypatch.setattr(host.time, "perf_counter", spy)
         assert host.calibration_loop_s(repeat=1) > 0
         monkeypatch.undo()
