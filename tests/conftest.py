@@ -119,7 +119,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     # (450 s here of 590 s of test time); a slow host runs its timing tests in one group
     # (SLOW_HOST_TENTH_S; HIL_RT_GROUPS=1 or 2 to choose), and the real-time tests that
     # judge no timing (marked untimed) in the other, their processes at normal priority
-    # (HIL_NO_RT, _untimed_tests_yield_to_the_timing_ones): one group of all was the
+    # (HIL_NO_RT, pytest_runtest_setup below): one group of all was the
     # suite's whole wall time (347 s of test time of 420, HIL_RT_GROUPS=1 on a quiet
     # host), the other worker idle
     two = os.environ.get("HIL_RT_GROUPS", "2") != "1"
