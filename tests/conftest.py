@@ -167,6 +167,7 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
 @pytest.hookimpl(trylast=True)
 def pytest_runtest_teardown(item: pytest.Item) -> None:
     if item.stash.get(_NO_RT_SET, False):
+        del item.stash[_NO_RT_SET]
         os.environ.pop("HIL_NO_RT", None)
 
 

@@ -410,10 +410,6 @@ class FirmwareBoard1(FirmwareCore):
     def _rises(self) -> list[int]:
         return self._rise
 
-    def _period(self) -> int:
-        """The PWM period in clocks, as the last fold measured it."""
-        return self._per
-
     def _measured_period(self) -> int:
         """The PWM period in clocks: the shortest recent interval between rising edges of
         either channel (a channel at 0 or 255 has none; a stop makes a long one), 1 ms
@@ -423,7 +419,7 @@ class FirmwareBoard1(FirmwareCore):
         return min(gaps) if gaps else CLOCK_HZ // 1000
 
     def _period_s(self) -> float:
-        return self._period() / CLOCK_HZ
+        return self._per / CLOCK_HZ
 
     def _duty(self, ch: int, lo: int, hi: int) -> int:
         """The channel's share of high time over [lo, hi], 0-255."""
@@ -451,7 +447,7 @@ class FirmwareBoard1(FirmwareCore):
         channels' taken together) a period apart (a command starts a period early: the one
         it cut short is not whole), if that is recent; else the last period's length up to
         now (no channel rises: each at 0 or 255)."""
-        period = self._period()
+        period = self._per
         starts: list[int] = []
         for r in self._rises():
             if r <= now and (not starts or r - starts[-1] > 100):

@@ -206,10 +206,6 @@ class Chip:
         interrupt waits that would wake it."""
         return not self.idle or self._pending() is not None
 
-    def tx_event(self) -> int:
-        """The clock of the stop bit of the byte being sent (TI), NEVER if none."""
-        return self._ti_at
-
     def tx_done(self) -> int:
         """The clock the byte being sent leaves the line (its stop bit's end), NEVER if
         none: where the next byte may start."""

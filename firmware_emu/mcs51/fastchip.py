@@ -173,9 +173,6 @@ class CompiledChip:
             return bool(self._st[P.AWAKE_AT_END])
         return bool(P.awake(self._mem[2], self._mem[4], self._st))
 
-    def tx_event(self) -> int:
-        return int(self._st[P.TIAT])
-
     def tx_done(self) -> int:
         st = self._st
         return int(st[P.TXBUSY]) if st[P.TIAT] < P.NEVER else P.NEVER
