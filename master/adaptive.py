@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from protocols import fp
 from protocols.numeric import wrap_pi
 
 
@@ -114,7 +115,7 @@ class AdaptiveLineTracker:
 
     def xi(self, e_a: float) -> np.ndarray:
         c = np.radians(self.centres_deg)
-        mu = np.exp(-0.5 * ((e_a - c) / math.radians(self.sigma_deg)) ** 2)
+        mu = fp.exp(-0.5 * ((e_a - c) / math.radians(self.sigma_deg)) ** 2)
         return mu / mu.sum()
 
     def step(self, x: float, y: float, a: float, dt: float) -> tuple[float, float, float]:

@@ -131,7 +131,7 @@ def compiled() -> tuple[Callable[..., tuple], Callable[..., tuple]]:
         if not _jit_available():
             _compiled = (motion, joseph_identity)
         else:
-            from numba import njit
+            from protocols.jit import njit
             pair = (njit(cache=True)(motion), njit(cache=True)(joseph_identity))
             eye = np.eye(3)
             pair[0](np.zeros(3), 0.0, 0.0, 0.2, 0.02, 1e-6, eye)  # not ICD: k_wheel

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from protocols import icd
+from protocols import fp, icd
 from protocols.errors import ConfigError
 
 from .kinematics import StepNoise, arcs, lag, running
@@ -87,7 +87,7 @@ class BatchSim:
         dmax = self.err["delta_max_m_s"]
         if dmax > 0:
             tk = np.arange(k0 + 1, end + 1) * self.dt
-            delta = dmax * np.sin(2 * np.pi * tk[None, :] / self.err["delta_period_s"]
+            delta = dmax * fp.sin(2 * np.pi * tk[None, :] / self.err["delta_period_s"]
                                   + self._phase[:, None])
             g = g + (delta * self.dt)[:, None, :]
         xs, ys, ths = arcs(self.x, self.y, self.th, g[:, 0], g[:, 1], self.track)

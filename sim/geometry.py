@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from protocols import fp
 from protocols.numeric import wrap_mod
 
 
@@ -66,7 +67,7 @@ class World:
 
         angles = np.asarray(angles, dtype=float)
         out = np.empty(angles.shape)
-        kernel.ray_hits(float(ox), float(oy), np.cos(angles).ravel(), np.sin(angles).ravel(),
+        kernel.ray_hits(float(ox), float(oy), fp.cos(angles).ravel(), fp.sin(angles).ravel(),
                         self.circles, self.segments, float(max_range), out.reshape(-1))
         return out
 
@@ -80,13 +81,13 @@ class World:
             d = float(np.hypot(vx, vy))
             if d <= r:
                 return 0.0
-            off = abs(float(wrap_mod(np.arctan2(vy, vx) - axis)))
+            off = abs(float(wrap_mod(fp.arctan2(vy, vx) - axis)))
             if off <= half_angle:
                 best = min(best, d - r)
                 continue
             # the circle may still reach into the cone past its edge
-            if off - np.arcsin(min(1.0, r / d)) < half_angle:
-                edge = axis + np.sign(float(wrap_mod(np.arctan2(vy, vx) - axis))) * half_angle
+            if off - fp.arcsin(min(1.0, r / d)) < half_angle:
+                edge = axis + np.sign(float(wrap_mod(fp.arctan2(vy, vx) - axis))) * half_angle
                 best = min(best, _ray_circle(vx, vy, r, edge))
         for x1, y1, x2, y2 in self.segments:
             best = min(best, _cone_segment(x1 - ox, y1 - oy, x2 - ox, y2 - oy, axis, half_angle))
@@ -102,14 +103,14 @@ class World:
             vy = self.circles[:, 1][None, :] - oy[:, None]
             r = self.circles[:, 2][None, :]
             d = np.hypot(vx, vy)
-            rel = wrap_mod(np.arctan2(vy, vx) - axis[:, None])
+            rel = wrap_mod(fp.arctan2(vy, vx) - axis[:, None])
             off = np.abs(rel)
             inside = d <= r
             within = off <= half
             with np.errstate(invalid="ignore", divide="ignore"):
-                reach = off - np.arcsin(np.minimum(1.0, r / np.maximum(d, 1e-12))) < half
+                reach = off - fp.arcsin(np.minimum(1.0, r / np.maximum(d, 1e-12))) < half
             edge = axis[:, None] + np.sign(rel) * half
-            ex, ey = np.cos(edge), np.sin(edge)
+            ex, ey = fp.cos(edge), fp.sin(edge)
             b = vx * ex + vy * ey
             disc = b * b - (vx * vx + vy * vy - r * r)
             with np.errstate(invalid="ignore"):
@@ -127,7 +128,7 @@ class World:
                      np.clip(-(x1 * ex + y1 * ey) / L2, 0.0, 1.0)]
             for sgn in (-1.0, 1.0):
                 edge = axis[:, None] + sgn * half
-                rx, ry = np.cos(edge), np.sin(edge)
+                rx, ry = fp.cos(edge), fp.sin(edge)
                 den = rx * ey - ry * ex
                 with np.errstate(divide="ignore", invalid="ignore"):
                     u = (x1 * ry - y1 * rx) / den
@@ -136,7 +137,7 @@ class World:
             px = x1[..., None] + u * ex[..., None]
             py = y1[..., None] + u * ey[..., None]
             d = np.hypot(px, py)
-            ang = np.abs(wrap_mod(np.arctan2(py, px) - axis[:, None, None]))
+            ang = np.abs(wrap_mod(fp.arctan2(py, px) - axis[:, None, None]))
             ok = (ang <= half + 1e-12) | (d < 1e-12)
             best = np.minimum(best, np.where(ok, d, np.inf).min(axis=(1, 2)))
         return np.where(best <= max_range, best, np.inf)
@@ -217,7 +218,7 @@ def is_convex(poly: np.ndarray) -> bool:
 
 
 def _ray_circle(vx: float, vy: float, r: float, angle: float) -> float:
-    dx, dy = np.cos(angle), np.sin(angle)
+    dx, dy = fp.cos(angle), fp.sin(angle)
     b = vx * dx + vy * dy
     disc = b * b - (vx * vx + vy * vy - r * r)
     if disc < 0:
@@ -235,7 +236,7 @@ def _cone_segment(x1: float, y1: float, x2: float, y2: float, axis: float, half:
     if L2 > 0:
         cands.append(min(1.0, max(0.0, -(x1 * ex + y1 * ey) / L2)))
     for edge in (axis - half, axis + half):
-        rx, ry = np.cos(edge), np.sin(edge)
+        rx, ry = fp.cos(edge), fp.sin(edge)
         den = rx * ey - ry * ex
         if abs(den) > 1e-12:
             u = (x1 * ry - y1 * rx) / den
@@ -247,6 +248,6 @@ def _cone_segment(x1: float, y1: float, x2: float, y2: float, axis: float, half:
         d = float(np.hypot(px, py))
         if d < 1e-12:
             return 0.0
-        if abs(float(wrap_mod(np.arctan2(py, px) - axis))) <= half + 1e-12:
+        if abs(float(wrap_mod(fp.arctan2(py, px) - axis))) <= half + 1e-12:
             best = min(best, d)
     return best

@@ -16,55 +16,10 @@ the same order; ``Simulator._segment`` is the vectorised form of the same step.
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
-try:
-    if os.environ.get("HIL_NO_JIT"):
-        raise ImportError("HIL_NO_JIT is set")
-    from numba import njit
-    COMPILED = True
-except ImportError:  # pragma: no cover - numba is a dependency; this is the escape hatch
-    COMPILED = False
-
-    def njit(*_args: Any, **_kwargs: Any) -> Callable[[Callable], Callable]:  # type: ignore[no-redef]
-        return lambda fn: fn
-
-
-def cache_follows(namespace: dict[str, Any], files: list[str], name: str) -> bool:
-    """numba's cache on disk keys a compiled function by its own file: a function that
-    calls compiled functions of other files (the 8051 core calls the chip's peripherals)
-    would load its old machine code after only those files changed.  This flushes the
-    cache of every compiled function in ``namespace`` (a module's globals) when the
-    sources in ``files`` differ from those the cache was last checked against (a stamp
-    ``name.sources`` beside numba's cache files).  Returns whether it did (the functions
-    are compiled at their first call)."""
-    if not COMPILED:
-        return False
-    import hashlib
-    from pathlib import Path
-
-    from numba.core.dispatcher import Dispatcher
-    # each compiled function's cache (numba's FunctionCache: cache_path, flush())
-    caches: list[Any] = [getattr(f, "_cache", None) for f in namespace.values()
-                         if isinstance(f, Dispatcher)]
-    caches = [c for c in caches if c is not None]
-    if not caches:
-        return False
-    digest = hashlib.sha256(b"".join(Path(f).read_bytes() for f in files)).hexdigest()
-    try:
-        stamp = Path(caches[0].cache_path) / f"{name}.sources"
-        if stamp.exists() and stamp.read_text() == digest:
-            return False
-        for c in caches:
-            c.flush()
-        stamp.write_text(digest)
-    except OSError:  # a cache folder nobody may write: numba cannot keep anything there
-        return True
-    return True
+from protocols.jit import COMPILED, cache_follows, njit  # noqa: F401 - shared
 
 
 @njit(cache=True)

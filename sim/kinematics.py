@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from protocols import fp
+
 
 def lag(w0: np.ndarray, target: np.ndarray, tau: np.ndarray, dt: float,
         k: np.ndarray, stiction: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -33,9 +35,9 @@ def lag(w0: np.ndarray, target: np.ndarray, tau: np.ndarray, dt: float,
     toward a zero target stops dead once it is below ``stiction`` (m/s): friction,
     without which a coasting wheel would creep on forever.
     """
-    a = np.exp(-dt / tau)[..., None]
-    ak = a ** k
-    ak1 = a ** (k - 1)
+    a = fp.exp(-dt / tau)[..., None]
+    ak = fp.power(a, k)
+    ak1 = fp.power(a, k - 1)
     tgt = target[..., None]
     d0 = (w0 - target)[..., None]
     w = tgt + d0 * ak
@@ -69,9 +71,9 @@ def arcs(x0: Any, y0: Any, th0: Any, d_left: np.ndarray, d_right: np.ndarray, tr
     dth = (d_right - d_left) / track[..., None]
     th = running(th0, dth)
     phi = th - 0.5 * dth
-    chord = dD * np.sinc(dth / (2.0 * np.pi))  # np.sinc(u) = sin(pi u)/(pi u)
-    x = running(x0, chord * np.cos(phi))
-    y = running(y0, chord * np.sin(phi))
+    chord = dD * fp.sinc(dth / (2.0 * np.pi))  # sinc(u) = sin(pi u)/(pi u)
+    x = running(x0, chord * fp.cos(phi))
+    y = running(y0, chord * fp.sin(phi))
     return x, y, th
 
 

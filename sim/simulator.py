@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from protocols import icd
+from protocols import fp, icd
 from protocols.numeric import wrap_mod, wrap_pi
 
 from .geometry import World
@@ -126,7 +126,7 @@ class Simulator:
                                                      StepNoise(rng[9]))
         fov = math.radians(s["stereo"]["fov_deg"])  # the camera's ray bearings, once
         self._stereo_rel = np.linspace(-fov / 2, fov / 2, s["stereo"]["rays"])
-        self._stereo_cos, self._stereo_sin = np.cos(self._stereo_rel), np.sin(self._stereo_rel)
+        self._stereo_cos, self._stereo_sin = fp.cos(self._stereo_rel), fp.sin(self._stereo_rel)
         self._sonar_b = np.radians(icd.SONAR_BEARINGS_DEG)
         self._ir_b = np.radians(IR_BEARINGS_DEG)
         self._delta_phase = float(rng[10].uniform(0, 2 * np.pi))
@@ -300,9 +300,9 @@ class Simulator:
             slip_r = slip_r + np.abs(self._slip_r.get(k0, end)) * sig
         k_acc, k_turn = self.err["slip_per_accel_s2_m"], self.err["slip_per_turn_s_rad"]
         if k_acc > 0:  # the motor lag's acceleration, exact: d0 (a**j - a**(j-1)) / dt
-            a = np.exp(-dt / tau)[:, None]
+            a = fp.exp(-dt / tau)[:, None]
             d0 = (self._anchor_w - tgt)[:, None]
-            acc = np.abs(d0 * (a ** j - a ** (j - 1)) / dt)
+            acc = np.abs(d0 * (fp.power(a, j) - fp.power(a, j - 1)) / dt)
             slip_l = slip_l + k_acc * acc[0]
             slip_r = slip_r + k_acc * acc[1]
         if k_turn > 0:
@@ -314,7 +314,7 @@ class Simulator:
         dmax = self._delta_ground
         if dmax > 0:
             tk = steps * dt
-            delta = dmax * np.sin(2 * np.pi * tk / self.err["delta_period_s"] + self._delta_phase)
+            delta = dmax * fp.sin(2 * np.pi * tk / self.err["delta_period_s"] + self._delta_phase)
             g_l = g_l + delta * dt
             g_r = g_r + delta * dt
         xs, ys, ths = arcs(self.x, self.y, self.th, g_l, g_r, np.float64(self.track_true))
@@ -333,7 +333,7 @@ class Simulator:
         if ps["enabled"]:
             # the sensor's two axes in the body frame: forward the chord, sideways the turn
             # at the sensor's offset; counts missed above its tracking speed
-            chord = 0.5 * (g_l + g_r) * np.sinc(dth / (2.0 * np.pi))
+            chord = 0.5 * (g_l + g_r) * fp.sinc(dth / (2.0 * np.pi))
             gf, gl, v_track, off, _ = self._pos_params()
             sat = np.ones(len(j))
             if v_track > 0:
@@ -624,7 +624,7 @@ class Simulator:
         # in one compiled call: 25 -> 5 us a frame (tests/test_sim.py: the same bits as
         # the numpy form, World.raycast then the depth noise and the range window)
         return _kernel().stereo_points(
-            float(x), float(y), np.cos(a), np.sin(a), w.circles, w.segments,
+            float(x), float(y), fp.cos(a), fp.sin(a), w.circles, w.segments,
             float(c["max_range_m"]) * 1.5, noise, float(c["depth_noise_per_m2"]),
             float(c["min_range_m"]), float(c["max_range_m"]), self._stereo_cos,
             self._stereo_sin)
@@ -636,7 +636,7 @@ class Simulator:
         if self.world.empty or not self.world.near(x, y, c["max_range_m"] + self.radius):
             return out
         a = th + bearings
-        ox, oy = x + self.radius * np.cos(a), y + self.radius * np.sin(a)
+        ox, oy = x + self.radius * fp.cos(a), y + self.radius * fp.sin(a)
         d = self.world.cone_ranges(ox, oy, a, math.radians(half_deg), c["max_range_m"])
         noise = noise_src.get(idx * m, idx * m + m)
         d = d + (c["noise_m"] + c["noise_rel"] * np.where(np.isfinite(d), d, 0)) * noise

@@ -97,9 +97,11 @@ def test_hil_experiment_writes_a_report_with_claim_verdict_and_plots(tmp_path):
     assert summary["supported"] is True and summary["outcome"] == "supported"
     assert summary["controls"] == [
         {"name": "no-avoidance", "kind": "negative", "expected": ["not supported"],
-         "got": "not supported", "outcome": "not supported", "ok": True},
+         "got": "not supported", "outcome": "not supported", "ok": True,
+         "inconclusive": False},
         {"name": "no-obstacles", "kind": "positive", "expected": ["supported"],
-         "got": "supported", "outcome": "supported", "ok": True}]
+         "got": "supported", "outcome": "supported", "ok": True,
+         "inconclusive": False}]
     assert [c["key"] for c in summary["chosen"]][:1] == ["sensors.ir.noise_rel"]
     # progress on stderr: one line per finished run when not on a terminal
     assert p.stderr.count("ir-navigation: ") >= 3

@@ -11,6 +11,7 @@ from tools.experiments.papers import EXPERIMENTS, judge_controls, main_results
 from tools.experiments.runner import run_cases
 from tools.experiments.verdict import (
     DIRECTION_ONLY,
+    INCONCLUSIVE,
     NOT_CHECKED,
     NOT_SUPPORTED,
     SUPPORTED,
@@ -35,9 +36,20 @@ def test_paired_has_three_outcomes_and_needs_the_direction_significant():
     mixed = [v * r for v, r in zip(ODO, (0.5, 1.3, 0.7, 1.2, 0.9, 1.1, 0.6, 1.4, 1.0, 0.95),
                                    strict=True)]
     assert sum(mixed) < sum(ODO) and paired("x", ODO, mixed).outcome == NOT_SUPPORTED
-    # four pairs can never reach p < 0.05 one-sided (1/16): not a direction, however clear
-    assert paired("x", ODO[:4], [v / 2 for v in ODO[:4]]).outcome == NOT_SUPPORTED
+    # four pairs can never reach p < 0.05 one-sided (1/16): inconclusive, however clear
+    four = paired("x", ODO[:4], [v / 2 for v in ODO[:4]])
+    assert four.outcome == INCONCLUSIVE and four.units == 4
+    assert four.as_dict()["seeds_needed"] == 5 and four.as_dict()["smallest_p"] == 1 / 16
+    assert "needs at least 5 seeds" in four.line() and "0.0625" in four.line()
     assert paired("x", ODO[:5], [v / 2 for v in ODO[:5]]).outcome == SUPPORTED
+    # and four the other way is no refutation either; five are
+    assert paired("x", ODO[:4], [v * 2 for v in ODO[:4]]).outcome == INCONCLUSIVE
+    assert paired("x", ODO[:5], [v * 2 for v in ODO[:5]]).outcome == NOT_SUPPORTED
+    # pairs that share their seeds (Table 5: three maps a seed) count as the seeds
+    six = [1.0, 1.2, 0.9, 1.1, 1.05, 0.95]
+    assert paired("x", six, [v / 2 for v in six]).outcome == SUPPORTED
+    assert paired("x", six, [v * 2 for v in six], seeds=2).outcome == INCONCLUSIVE
+    assert paired("x", six, [v / 2 for v in six], seeds=2).outcome == SUPPORTED
     assert paired("x", [1.0], [0.5]).outcome == NOT_CHECKED
     # higher is better, as a difference
     assert paired("x", ODO, [v + 1 for v in ODO], lower_is_better=False,
@@ -55,6 +67,10 @@ def test_thresholds_every_run_and_the_weakest_outcome():
                paired("x", ODO, ODO))
     assert combined([a]) == SUPPORTED and combined([a, b]) == DIRECTION_ONLY
     assert combined([a, b, c]) == NOT_SUPPORTED and combined([]) == NOT_CHECKED
+    unsure = paired("x", ODO[:3], ODO[:3])
+    assert unsure.outcome == INCONCLUSIVE
+    assert combined([a, unsure]) == INCONCLUSIVE and combined([c, unsure]) == NOT_SUPPORTED
+    assert exceeds("x", [0.01, 0.02, 0.03], 0.05).outcome == INCONCLUSIVE
 
 
 def test_a_minimum_effect_makes_a_significant_sliver_count_as_none():
@@ -163,3 +179,29 @@ def test_table5_as_built_is_judged_and_its_controls_go_both_ways():
     vs = exp.judge(main_results(results))
     # 0.94 over 30 seeds (1.00 with the tuned R of session 7)
     assert vs[0].outcome == NOT_SUPPORTED and vs[0].figure > 0.85
+
+
+def test_too_few_seeds_is_said_before_the_runs_and_exits_4(tmp_path, capsys):
+    """`hil experiment --seeds 2`: one line before the runs, inconclusive verdicts and
+    controls (not failed ones) with the seeds needed, in the JSON, and exit status 4."""
+    import json
+
+    from tools.cli import main as cli_main
+    rc = cli_main(["experiment", "choomuang-table5", "--seeds", "2", "--workers", "2",
+                   "--sweep", "sensors.position.scale_error_fwd=0.01,0.02", "--json",
+                   "--out", str(tmp_path / "r")])
+    out, err = capsys.readouterr()
+    assert rc == 4, err
+    assert "2 seed(s) cannot reach p < 0.05" in err and "--seeds 5 at least" in err
+    d = json.loads(out)
+    assert d["verdict"] == INCONCLUSIVE and d["seeds"] == [1, 2] and d["seeds_needed"] == 5
+    for v in d["verdicts"]:
+        if v["outcome"] == INCONCLUSIVE:
+            assert v["seeds_needed"] == 5 and v["smallest_p"] == 0.25
+    assert {p["verdict"] for p in d["sweep"]["points"]} == {INCONCLUSIVE}
+    assert d["sweep"]["flips"] == []  # an undecided point is no flip
+    assert [(c["name"], c["outcome"], c["ok"], c["inconclusive"]) for c in d["controls"]] == [
+        ("no-position", INCONCLUSIVE, False, True), ("ideal-sensors", INCONCLUSIVE, False, True)]
+    assert "control(s) no-position, ideal-sensors" in err
+    assert "cannot tell with these seeds" in (tmp_path / "r" / "report.md").read_text()
+    assert "**inconclusive**" in (tmp_path / "r" / "report.md").read_text()

@@ -37,8 +37,11 @@ async def run_client(path: str, request: bytes, n_rep: int, rounds: int, gap_s: 
 
 
 async def _exchange_series(baud: int, n_req: int, n_rep: int, rounds: int, t_fw: float):
+    """Per byte, how early it reached the reader (<= 0: not early); the reader's spacing
+    within each reply; and the emitter's own (due, written) stamps."""
     emu = PtyTransport(baud)
     port = WirePort(emu, baud)
+    port.tx_stamps = []
     loop = asyncio.get_running_loop()
 
     async def board():
@@ -68,7 +71,7 @@ async def _exchange_series(baud: int, n_req: int, n_rep: int, rounds: int, t_fw:
         for k, s in enumerate(stamps):
             early.append(r["t_req"] + n_req * T + t_fw + (k + 1) * T - s)
         spacings += [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
-    return early, spacings
+    return early, spacings, port.tx_stamps
 
 
 # Median spacing tolerance, measured on the 2-core dev machine over 60 exchanges of a
@@ -82,18 +85,32 @@ SPACING_TOL = {9600: 0.02, 19200: 0.03}
 @pytest.mark.asyncio
 @pytest.mark.parametrize("baud", [9600, 19200])
 async def test_no_byte_before_wire_time_and_spacing(baud):
+    """Two claims about the emitter, each judged where it can be seen: no byte written
+    before its wire time (the emitter's stamps, and the reader's: a byte can reach a
+    reader late, never before it was written), and the byte spacing the emitter made
+    (its own stamps).  The reader's spacing is what a loaded host does to the reader: a
+    reader that stalls and then reads several bytes at once sees short gaps that are no
+    early byte.  It is reported beside a failure, not judged."""
     T = 10 / baud
-    medians = []
+    medians, seen = [], []
     for _attempt in range(3):  # the host stalls now and then: retry the distribution
-        early, spacings = await _exchange_series(baud, 5, 7, 60, 0.0005)
-        # strict, every sample of every attempt: never before its wire-completion time
-        assert max(early) <= 0.0, f"a byte arrived {max(early) * 1e6:.1f} us early"
-        # a late byte then an on-time one makes a short gap, not an early byte:
-        # only the median is held to the bound
-        med = statistics.median(spacings)
+        early, reader, stamps = await _exchange_series(baud, 5, 7, 60, 0.0005)
+        # strict, every byte of every attempt: never before its wire-completion time
+        assert max(early) <= 0.0, f"a byte reached the reader {max(early) * 1e6:.1f} us early"
+        assert len(stamps) == 60 * 7
+        assert all(w >= d for d, w in stamps), "the emitter wrote a byte before its time"
+        emitted = [b[1] - a[1] for i in range(0, len(stamps), 7)
+                   for a, b in zip(stamps[i:i + 7], stamps[i + 1:i + 7], strict=False)]
+        med = statistics.median(emitted)
         medians.append(med)
+        bunched = sum(g < 0.5 * T for g in reader)
+        seen.append(f"emitter median {med * 1e3:.4f} ms; reader median "
+                    f"{statistics.median(reader) * 1e3:.4f} ms with {bunched} of {len(reader)} "
+                    "gaps under half a byte (reads bunched after a reader-side stall; no "
+                    "byte was early)")
         if abs(med - T) / T < SPACING_TOL[baud]:
             break
     else:
-        pytest.fail(f"median spacing {[round(m * 1e3, 4) for m in medians]} ms vs "
-                    f"{T * 1e3:.4f} ms (tolerance {SPACING_TOL[baud]:.0%})")
+        pytest.fail(f"the emitter's median spacing {[round(m * 1e3, 4) for m in medians]} ms "
+                    f"vs {T * 1e3:.4f} ms (tolerance {SPACING_TOL[baud]:.0%}); "
+                    + "; ".join(seen))

@@ -5,31 +5,36 @@ the SIGINT the line discipline sends the whole group, as a keypress would."""
 from __future__ import annotations
 
 import os
-import pty
 import select
-import signal
+import subprocess
+import sys
 import time
 from collections.abc import Callable, Sequence
 
 from protocols.link.spawn import child_env
 
+#: run in the child, a session leader of its own: take the terminal on stdin as the
+#: controlling one (its group is then the foreground group), SIGINT as the default (a
+#: foreground job, as a shell starts one, even where this test runs in the background,
+#: which ignores it), then become the command.  A launcher instead of pty.fork(): a
+#: fork in a process with threads may deadlock the child (Python 3.12 warns of it)
+LAUNCH = ("import fcntl, os, signal, sys, termios\n"
+          "fcntl.ioctl(0, termios.TIOCSCTTY, 0)\n"
+          "signal.signal(signal.SIGINT, signal.SIG_DFL)\n"
+          "os.execvp(sys.argv[1], sys.argv[1:])\n")
+
 
 class TtyRun:
     def __init__(self, argv: Sequence[str], cwd: str | None = None) -> None:
         env = child_env({"TERM": "xterm", "COLUMNS": "120", "LINES": "40"})
-        pid, fd = pty.fork()
-        if pid == 0:  # the child: its stdin, stdout and stderr are the terminal
-            try:
-                # a foreground job, as a shell starts one: SIGINT as the default, even where
-                # this test runs in the background (which ignores it, and a Python started
-                # with SIGINT ignored keeps ignoring it)
-                signal.signal(signal.SIGINT, signal.SIG_DFL)
-                if cwd:
-                    os.chdir(cwd)
-                os.execvpe(argv[0], list(argv), env)
-            finally:
-                os._exit(127)
-        self.pid, self.fd = pid, fd
+        fd, tty = os.openpty()
+        try:
+            self.proc = subprocess.Popen([sys.executable, "-c", LAUNCH, *argv], cwd=cwd,
+                                         env=env, stdin=tty, stdout=tty, stderr=tty,
+                                         start_new_session=True, close_fds=True)
+        finally:
+            os.close(tty)
+        self.pid, self.fd = self.proc.pid, fd
         self.output = bytearray()
         self.status: int | None = None
 
@@ -62,9 +67,7 @@ class TtyRun:
 
     def poll(self) -> int | None:
         if self.status is None:
-            pid, st = os.waitpid(self.pid, os.WNOHANG)
-            if pid:
-                self.status = os.waitstatus_to_exitcode(st)
+            self.status = self.proc.poll()
         return self.status
 
     def wait(self, timeout: float) -> int:
@@ -83,6 +86,6 @@ class TtyRun:
 
     def close(self) -> None:
         if self.poll() is None:
-            os.kill(self.pid, 9)
-            os.waitpid(self.pid, 0)
+            self.proc.kill()
+            self.proc.wait()
         os.close(self.fd)

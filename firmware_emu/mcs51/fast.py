@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.kernel import COMPILED, njit
+from protocols.jit import COMPILED, njit
 
 from . import periph as P
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.kernel import COMPILED
+from protocols.jit import COMPILED
 
 from . import cpu as C
 from . import fast as F

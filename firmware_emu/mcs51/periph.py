@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.kernel import cache_follows, njit
+from protocols.jit import cache_follows, njit
 
 from . import chip as K
 from . import cpu as C

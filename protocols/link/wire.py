@@ -56,6 +56,9 @@ class WirePort:
         # capture hooks: (data, wire-completion times), received and scheduled to send
         self.on_rx: Callable[[bytes, list[float]], None] | None = None
         self.on_tx: Callable[[bytes, list[float]], None] | None = None
+        #: the emitter's own stamps, when a list is put here: (due, written) per byte, the
+        #: wire time it was scheduled for and the clock when the transport took it
+        self.tx_stamps: list[tuple[float, float]] | None = None
 
     async def receive(self) -> tuple[bytes, list[float]]:
         data, r = await self.transport.read()
@@ -147,8 +150,11 @@ class WirePort:
                 pass
         now = loop.time()
         chunk = bytearray()
+        due: list[float] = []
         while self._heap and self._heap[0][0] <= now:
-            chunk += heapq.heappop(self._heap)[2]
+            t_due, _, b = heapq.heappop(self._heap)
+            chunk += b
+            due += [t_due] * len(b)
         if chunk:
             try:
                 self.transport.write(bytes(chunk))
@@ -156,6 +162,9 @@ class WirePort:
             except ConnectionError:
                 self._heap.clear()
                 return
+            if self.tx_stamps is not None:
+                written = loop.time() if self._virtual else time.monotonic()
+                self.tx_stamps.extend((t, written) for t in due)
         self._arm()
 
     def stop(self) -> None:

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.kernel import njit
+from protocols.jit import njit
 
 from .capture import Series
 

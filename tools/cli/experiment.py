@@ -9,7 +9,9 @@ way; one that does not is a broken measurement, and the command exits 1.
 
 Exit status: 0 when the report is written and every control came out as expected
 (whatever the verdict: "not supported" is a result), 1 when a run failed or a control
-did not flip, 2 on a usage error.
+came out against its expectation, 2 on a usage error, 4 when the report is written but
+the verdict or a control is inconclusive: too few seeds for the paired test to reach
+its level (the report names the seeds needed; nothing failed).
 """
 
 from __future__ import annotations
@@ -26,6 +28,9 @@ from tools.args import positive_int
 
 #: the experiments' names, for the parser's help without importing them (a test holds it
 #: equal to tools.experiments.papers.EXPERIMENTS)
+#: the exit status of a run whose verdict or a control could not be told
+EXIT_INCONCLUSIVE = 4
+
 NAMES = ("choomuang-table5", "it2-vs-t1", "adaptive-line", "ir-navigation")
 
 
@@ -36,7 +41,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--list", action="store_true", help="list the experiments and exit")
     p.add_argument("--seeds", type=positive_int, default=None,
                    help="seeds per case (default: the experiment's, 5, or 30 for it2-vs-t1; "
-                   "the direction's test needs at least 5)")
+                   "the direction's test needs at least 5: with fewer a verdict is "
+                   "'inconclusive' and the command exits 4)")
     p.add_argument("--no-controls", action="store_true",
                    help="skip the controls (the runs that prove the verdict can flip)")
     p.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
@@ -76,6 +82,7 @@ def write_report(exp, results: list[dict[str, Any]], out: Path, args_text: str, 
                  wall_s: float, sweeps: list[Any] | None = None,
                  sensitivity: bool = False) -> dict[str, Any]:
     from tools.experiments.papers import judge_controls
+    from tools.experiments.verdict import seeds_needed
     rep = exp.report(results, out)  # it judges its own runs (papers.main_results)
     ctl = judge_controls(exp, results)
     sim_s = sum(r.get("sim_s", 0.0) for r in results)
@@ -117,12 +124,15 @@ def write_report(exp, results: list[dict[str, Any]], out: Path, args_text: str, 
             "verdicts": [v.as_dict() for v in rep.verdicts],
             "controls": [{"name": c.control.name, "kind": c.control.kind,
                           "expected": list(c.control.expect), "got": c.outcome,
-                          "outcome": c.outcome, "ok": c.ok} for c in ctl],
+                          "outcome": c.outcome, "ok": c.ok,
+                          "inconclusive": c.inconclusive} for c in ctl],
             "chosen": [c.as_dict() for c in exp.chosen],
             **({"sweep": sweeps[0].as_dict()} if sweeps and not sensitivity else {}),
             **({"sensitivity": [sw.as_dict() for sw in sweeps],
                 "hinges": sorted({k for sw in sweeps for k in sw.as_dict()["hinges"]})}
                if sweeps and sensitivity else {}),
+            "seeds": sorted({r["seed"] for r in results if "seed" in r}),
+            "seeds_needed": seeds_needed(),
             "runs": len(results),
             "failed_runs": sum(bool(r.get("error")) for r in results), "report_dir": str(out),
             "wall_s": round(wall_s, 2), "numbers": rep.numbers}
@@ -188,6 +198,12 @@ def main(args: argparse.Namespace) -> int:
         return 0
     n_seeds = args.seeds or exp.default_seeds
     seeds = list(range(args.seed, args.seed + n_seeds))
+    from tools.experiments.verdict import ALPHA, seeds_needed, smallest_p
+    if n_seeds < seeds_needed():
+        print(f"hil experiment: {n_seeds} seed(s) cannot reach p < {ALPHA} (the paired "
+              f"test's smallest p is {smallest_p(n_seeds):.3g}): a verdict that rests on it "
+              f"will be inconclusive; --seeds {seeds_needed()} at least", file=sys.stderr,
+              flush=True)
     cases = exp.all_cases(seeds, args.real_time, controls=not args.no_controls)
     plans, sweep_cases = _sweeps(exp, args, seeds)
     cases += sweep_cases
@@ -219,7 +235,8 @@ def main(args: argparse.Namespace) -> int:
         print(f"{exp.title}: the paper's claim is {summary['outcome'].upper()} by our "
               f"measurements ({summary['runs']} runs, {summary['failed_runs']} failed)")
         for c in summary["controls"]:
-            how = "as expected" if c["ok"] else "NOT as expected: " + " or ".join(c["expected"])
+            how = ("as expected" if c["ok"] else "cannot tell with these seeds"
+                   if c["inconclusive"] else "NOT as expected: " + " or ".join(c["expected"]))
             print(f"  control {c['name']}: {c['outcome']} ({how})")
         for sw in summary.get("sensitivity", []) + ([summary["sweep"]] if "sweep" in summary
                                                      else []):
@@ -231,8 +248,17 @@ def main(args: argparse.Namespace) -> int:
             print("  the verdict or one of its claims hinges on: "
                   + (", ".join(summary["hinges"]) or "none of the parameters swept"))
         print(f"report: {out / 'report.md'}")
-    bad = [c["name"] for c in summary["controls"] if not c["ok"]]
+    bad = [c["name"] for c in summary["controls"] if not c["ok"] and not c["inconclusive"]]
     if bad:
         print(f"hil experiment: control(s) {', '.join(bad)} did not come out as expected: "
               "the verdict cannot be trusted (report.md, 'Controls')", file=sys.stderr)
-    return 1 if summary["failed_runs"] or bad else 0
+    if summary["failed_runs"] or bad:
+        return 1
+    unsure = [c["name"] for c in summary["controls"] if c["inconclusive"]]
+    if summary["outcome"] == "inconclusive" or unsure:
+        print(f"hil experiment: inconclusive with {len(summary['seeds'])} seeds"
+              + (f" (control(s) {', '.join(unsure)})" if unsure else "")
+              + f": the paired test needs at least {summary['seeds_needed']} seeds",
+              file=sys.stderr)
+        return EXIT_INCONCLUSIVE
+    return 0

@@ -20,6 +20,7 @@ from tools.experiments.runner import Case, fmt, stats
 from tools.experiments.sensitivity import Chosen
 from tools.experiments.verdict import (
     DIRECTION_ONLY,
+    INCONCLUSIVE,
     NOT_CHECKED,
     NOT_SUPPORTED,
     SUPPORTED,
@@ -58,7 +59,7 @@ def pct(est: float, true: float) -> float:
 @dataclass
 class Report:
     markdown: str
-    outcome: str  # verdict.SUPPORTED, DIRECTION_ONLY, NOT_SUPPORTED or NOT_CHECKED
+    outcome: str  # verdict.SUPPORTED, DIRECTION_ONLY, NOT_SUPPORTED, INCONCLUSIVE, NOT_CHECKED
     figures: list[str]
     numbers: dict[str, Any]
     verdicts: list[Verdict] = field(default_factory=list)
@@ -169,11 +170,17 @@ class ControlResult:
     def ok(self) -> bool:
         return self.outcome in self.control.expect
 
+    @property
+    def inconclusive(self) -> bool:
+        """Too few seeds to tell: neither as expected nor against it."""
+        return self.outcome == INCONCLUSIVE and not self.ok
+
     def line(self) -> str:
         want = " or ".join(self.control.expect)
+        how = ("as expected" if self.ok else "**cannot tell with these seeds**"
+               if self.inconclusive else "**NOT as expected**")
         return (f"- **{self.control.name}** ({self.control.what}): {self.outcome}; expected "
-                f"{want}: {'as expected' if self.ok else '**NOT as expected**'}. "
-                + " ".join(v.line() for v in self.verdicts))
+                f"{want}: {how}. " + " ".join(v.line() for v in self.verdicts))
 
 
 def judge_controls(exp: Experiment, results: list[dict[str, Any]]) -> list[ControlResult]:
@@ -227,7 +234,8 @@ def _verdict_lines(verdicts: list[Verdict]) -> list[str]:
     return [f"- {v.line()}" for v in verdicts] + [
         "", f"Verdict: **{combined(verdicts)}** (supported: the direction holds and the "
         "paper's figure lies in the band of our per-seed figures; direction only: the "
-        "direction holds, the magnitude differs; tools/experiments/verdict.py)."]
+        "direction holds, the magnitude differs; inconclusive: too few seeds for the "
+        "paired test to reach its level; tools/experiments/verdict.py)."]
 
 
 # -- Choomuang Table 5 ---------------------------------------------------------------
@@ -268,17 +276,18 @@ def table5_judge(results: list[dict[str, Any]]) -> list[Verdict]:
     for Y; and the heading error (Figs. 15d-17d and the conclusion's "improves the
     accuracies of the position and the orientation"; no figure to compare)."""
     ok = _ok(results)
+    seeds = len({r["seed"] for r in ok})  # a seed's three maps share its noise
     out = []
     for what, fn, paper in (("X", _x_errors, TABLE5_PAPER_RATIO),
                             ("Y", _y_errors, TABLE5_PAPER_Y_RATIO)):
         odo = [float(np.mean(fn(r, "odo"))) for r in ok]
         ekf = [float(np.mean(fn(r, "ekf"))) for r in ok]
         out.append(paired(f"the EKF's {what} error against odometry's (ratio of the means)",
-                          odo, ekf, paper=paper))
+                          odo, ekf, paper=paper, seeds=seeds))
     odo = [float(np.mean(_heading_errors(r, "odo"))) for r in ok]
     ekf = [float(np.mean(_heading_errors(r, "ekf"))) for r in ok]
     out.append(paired("the EKF's heading error below odometry's (ratio of the means)", odo,
-                      ekf))
+                      ekf, seeds=seeds))
     return out
 
 

@@ -29,6 +29,7 @@ from protocols.errors import ConfigError
 from tools.experiments.runner import Case
 from tools.experiments.verdict import (
     DIRECTION_ONLY,
+    INCONCLUSIVE,
     NOT_CHECKED,
     NOT_SUPPORTED,
     SUPPORTED,
@@ -39,6 +40,7 @@ from tools.experiments.verdict import (
 MASTER = "master."
 #: a verdict's colour on every sweep plot
 COLOURS = {SUPPORTED: "#2e7d32", DIRECTION_ONLY: "#ef8f00", NOT_SUPPORTED: "#c62828",
+           INCONCLUSIVE: "#bdbdbd",
            NOT_CHECKED: "#9e9e9e"}
 
 
@@ -240,7 +242,8 @@ def _outcomes(p: dict[str, Any]) -> dict[str, str]:
 
 def flips(sw: Sweep) -> list[dict[str, Any]]:
     """Along each key (the others held), where an outcome changes between two neighbouring
-    values: the experiment's combined verdict, or one claim's (``claim``)."""
+    values: the experiment's combined verdict, or one claim's (``claim``).  An
+    inconclusive point decides nothing: it is no flip, from or to."""
     out = []
     for i, ax in enumerate(sw.axes):
         others = [a.key for j, a in enumerate(sw.axes) if j != i]
@@ -252,7 +255,8 @@ def flips(sw: Sweep) -> list[dict[str, Any]]:
             for a, b in zip(pts, pts[1:], strict=False):
                 oa, ob = _outcomes(a), _outcomes(b)
                 for claim in oa:
-                    if claim in ob and oa[claim] != ob[claim]:
+                    if (claim in ob and oa[claim] != ob[claim]
+                            and INCONCLUSIVE not in (oa[claim], ob[claim])):
                         out.append({"key": ax.key, "claim": claim,
                                     "between": [a["values"][ax.key], b["values"][ax.key]],
                                     "from": oa[claim], "to": ob[claim],

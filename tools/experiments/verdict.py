@@ -18,7 +18,10 @@ of odometry's).  Our runs give one figure per seed for each side, paired by seed
 
 Outcomes: **supported** (direction and magnitude), **direction only** (the direction
 holds, the magnitude is outside the band; both figures given), **not supported** (the
-direction does not hold).  Where the paper gives no figure, a holding direction is
+direction does not hold), **inconclusive** (too few seeds for the test to reach its
+level at all: with n paired seeds, the one-sided exact signed-rank test's
+smallest p is 1/2**n, so n < 5 cannot give p < 0.05 whatever the runs show).
+Where the paper gives no figure, a holding direction is
 "supported" with the note that there was no magnitude to compare.  Every outcome is
 decided by :func:`verdict`, from the two findings; the controls of each experiment
 (tools/experiments/papers.py) hold it to both sides.
@@ -33,8 +36,22 @@ from dataclasses import dataclass
 import numpy as np
 
 ALPHA = 0.05
-SUPPORTED, DIRECTION_ONLY, NOT_SUPPORTED, NOT_CHECKED = (
-    "supported", "direction only", "not supported", "not checked")
+SUPPORTED, DIRECTION_ONLY, NOT_SUPPORTED, NOT_CHECKED, INCONCLUSIVE = (
+    "supported", "direction only", "not supported", "not checked", "inconclusive")
+
+
+def smallest_p(n: int) -> float:
+    """The smallest p the one-sided exact signed-rank test can give over ``n`` nonzero
+    paired differences: every one on the claimed side, 1 / 2**n."""
+    return 1.0 / 2 ** n if n > 0 else 1.0
+
+
+def seeds_needed(alpha: float = ALPHA) -> int:
+    """The fewest paired seeds whose test can reach p < ``alpha``."""
+    n = 1
+    while smallest_p(n) >= alpha:
+        n += 1
+    return n
 
 
 @dataclass(frozen=True)
@@ -50,14 +67,31 @@ class Verdict:
     ci: tuple[float, float] = (math.nan, math.nan)
     #: the smallest effect that counts (a fraction of the first side's figure), or 0
     min_effect: float = 0.0
+    #: independent seeds behind the n pairs (pairs that share a seed share its noise), or
+    #: 0 where every pair is a seed of its own
+    seeds: int = 0
 
     @property
     def ok(self) -> bool:
         return self.outcome == SUPPORTED
 
+    @property
+    def seeds_needed(self) -> int:
+        return seeds_needed()
+
+    @property
+    def units(self) -> int:
+        """The independent draws the test stands on: the seeds, or the pairs."""
+        return min(self.n, self.seeds) if self.seeds else self.n
+
     def line(self) -> str:
         if self.outcome == NOT_CHECKED:
             return f"{self.claim}: **not checked** (fewer than 2 paired runs)"
+        if self.outcome == INCONCLUSIVE:
+            return (f"{self.claim}: **inconclusive** ({self.units} seeds: the "
+                    f"paired test's smallest possible p is {smallest_p(self.units):.3g}, not "
+                    f"below {ALPHA}; it needs at least {self.seeds_needed} seeds; ours "
+                    f"{self.figure:.3g}, p = {self.p_value:.3g})")
         if math.isnan(self.p_value):  # a claim about every run
             return (f"{self.claim}: **{self.outcome}** ({self.figure:.0%} of {self.n} runs)")
         lo, hi = self.band
@@ -74,9 +108,13 @@ class Verdict:
                 f"{self.n} runs, needs p < {ALPHA}{eff})")
 
     def as_dict(self) -> dict:
-        return {"claim": self.claim, "outcome": self.outcome, "figure": self.figure,
-                "band": list(self.band), "paper": self.paper, "p_value": self.p_value,
-                "n": self.n, "ci": list(self.ci), "min_effect": self.min_effect}
+        out = {"claim": self.claim, "outcome": self.outcome, "figure": self.figure,
+               "band": list(self.band), "paper": self.paper, "p_value": self.p_value,
+               "n": self.n, "ci": list(self.ci), "min_effect": self.min_effect}
+        if self.outcome == INCONCLUSIVE:
+            out.update(seeds=self.units, smallest_p=smallest_p(self.units),
+                       seeds_needed=self.seeds_needed)
+        return out
 
 
 def band(values: Sequence[float]) -> tuple[float, float]:
@@ -99,11 +137,13 @@ def wilcoxon_less(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarr
 
 def paired(claim: str, a: Sequence[float], b: Sequence[float], paper: float | None = None,
            lower_is_better: bool = True, as_ratio: bool = True,
-           min_effect: float = 0.0) -> Verdict:
+           min_effect: float = 0.0, seeds: int = 0) -> Verdict:
     """The claim that ``b`` is better than ``a`` (lower, or higher), paired by seed: ``a[i]``
     and ``b[i]`` from the same seed.  The figure is b/a (``as_ratio``) or b - a.  With
     ``min_effect`` (a ratio's claim only) the direction also needs the figure at least that
-    far from 1 on the better side."""
+    far from 1 on the better side.  ``seeds``: how many independent seeds the pairs come
+    from where several pairs share one (Table 5's three maps a seed); a direction that
+    does not hold is ``inconclusive`` when that many could not have shown it."""
     pairs = [(x, y) for x, y in zip(a, b, strict=True)
              if x is not None and y is not None and math.isfinite(x) and math.isfinite(y)]
     if len(pairs) < 2:
@@ -127,8 +167,11 @@ def paired(claim: str, a: Sequence[float], b: Sequence[float], paper: float | No
         effect = (1.0 - figure) if lower_is_better else (figure - 1.0)
         big_enough = math.isfinite(effect) and effect >= min_effect
     out = verdict(p < ALPHA and big_enough, _within(paper, lo, hi))
-    return Verdict(claim, out, figure, (lo, hi), paper, p, len(pairs),
-                   bootstrap_ci(xa, xb, as_ratio), min_effect)
+    n = len(pairs)  # (ties only lower the test's power further: they count as seeds here)
+    if out == NOT_SUPPORTED and smallest_p(min(n, seeds) if seeds else n) >= ALPHA:
+        out = INCONCLUSIVE
+    return Verdict(claim, out, figure, (lo, hi), paper, p, n,
+                   bootstrap_ci(xa, xb, as_ratio), min_effect, seeds)
 
 
 def bootstrap_ci(a: np.ndarray, b: np.ndarray, as_ratio: bool, n: int = 2000,
@@ -160,8 +203,9 @@ def _within(paper: float | None, lo: float, hi: float) -> bool | None:
 
 
 def combined(verdicts: Sequence[Verdict]) -> str:
-    """Several claims of one experiment together: the weakest outcome."""
-    order = [NOT_SUPPORTED, DIRECTION_ONLY, SUPPORTED]
+    """Several claims of one experiment together: the weakest outcome (a claim that could
+    not be told is weaker than one that was told to hold, stronger than one refuted)."""
+    order = [NOT_SUPPORTED, INCONCLUSIVE, DIRECTION_ONLY, SUPPORTED]
     seen = [v.outcome for v in verdicts if v.outcome != NOT_CHECKED]
     if not seen:
         return NOT_CHECKED
@@ -178,8 +222,11 @@ def exceeds(claim: str, values: Sequence[float], limit: float, paper: float | No
                        len(v))
     p = wilcoxon_less([x - limit for x in v], [0.0] * len(v))
     lo, hi = band(v)
-    return Verdict(claim, verdict(p < ALPHA, _within(paper, lo, hi)), float(np.mean(v)),
-                   (lo, hi), paper, p, len(v))
+    out = verdict(p < ALPHA, _within(paper, lo, hi))
+    n = len(v)
+    if out == NOT_SUPPORTED and smallest_p(n) >= ALPHA:
+        out = INCONCLUSIVE
+    return Verdict(claim, out, float(np.mean(v)), (lo, hi), paper, p, n)
 
 
 def every_run(claim: str, flags: Sequence[bool]) -> Verdict:
