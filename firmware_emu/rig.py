@@ -6,6 +6,7 @@ import asyncio
 import contextlib
 import csv
 import functools
+import json
 import os
 import tempfile
 from collections.abc import Callable
@@ -90,6 +91,7 @@ class Rig:
         self._truth_writer: Any = None  # a csv writer once --truth is open
         self._truth_done = 0
         self._collisions_done = 0
+        self._contacts_done = 0
         self._tmpdir: str | None = None
         self._transports: list[Transport] = []
         self._wires: list[WirePort] = []
@@ -287,7 +289,7 @@ class Rig:
             if self.vision is not None:
                 self.vision.poll()
 
-    def flush_truth(self) -> None:
+    def flush_truth(self, final: bool = False) -> None:
         if self._truth_writer is None or self.sim is None:
             return
         rows = self.sim.truth[self._truth_done:]
@@ -295,10 +297,21 @@ class Rig:
         for t, x, y, th in rows:
             self._truth_writer.writerow([f"{self.t0 + t:.6f}", f"{x:.6f}", f"{y:.6f}",
                                          f"{th:.6f}", ""])
-        for ev in self.sim.collisions[self._collisions_done:]:
+        coll = self.sim.collisions
+        for ev in coll[self._collisions_done:]:
             self._truth_writer.writerow([f"{self.t0 + ev.t_s:.6f}", f"{ev.x_m:.6f}",
                                          f"{ev.y_m:.6f}", "", f"collision:{ev.obstacle}"])
-        self._collisions_done = len(self.sim.collisions)
+        self._collisions_done = len(coll)
+        # each contact once more when it has ended (or the run has, ``final``): its end,
+        # push and the wheels' slip, for the summary
+        while self._contacts_done < len(coll) and (coll[self._contacts_done].end_s is not None
+                                                   or final):
+            ev = coll[self._contacts_done]
+            t_end = self.t0 + (ev.end_s if ev.end_s is not None else self.sim.t)
+            self._truth_writer.writerow([f"{t_end:.6f}", f"{ev.x_m:.6f}", f"{ev.y_m:.6f}", "",
+                                         "contact:" + json.dumps(ev.as_dict(),
+                                                                 separators=(",", ":"))])
+            self._contacts_done += 1
         assert self._truth_file is not None
         self._truth_file.flush()
 
@@ -307,7 +320,7 @@ class Rig:
             self._say(f"a board task had failed: {e!r}")
         if self.sim is not None:
             self.sim.advance_to(self.clock.now() - self.t0)
-        self.flush_truth()
+        self.flush_truth(final=True)
         if self._truth_file is not None:
             self._truth_file.close()
             self._truth_file = None

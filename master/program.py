@@ -47,6 +47,7 @@ from .drivers import Board1Driver, Board2Driver, probe
 from .plausibility import Limits
 from .robot import RobotParams
 from .sensors import SensorSpecs
+from .stall import Recovery, StallGuard
 
 if TYPE_CHECKING:
     from .estimation import Odometry, PaperEKF
@@ -137,6 +138,8 @@ class MasterResult:
     cpu_ms: list[float] = field(default_factory=list)
     #: the loop time of every command's write (s): the command period, as the master kept it
     sent_t: list[float] = field(default_factory=list)
+    #: stalls detected (the wheels turned, the floor did not move: ``master.stall``)
+    stalls: int = 0
 
 
 class TelemetryRow(NamedTuple):
@@ -255,6 +258,9 @@ class Master:
         if self.ctrl.needs_ir and ir is None:
             raise MasterError(f"controller {cfg.controller} needs the IR rangers; none connected")
         self.avoid = Avoidance(cfg.avoidance)
+        self.stall_guard = StallGuard()
+        self.recovery = Recovery()
+        self._stalled_now = False
         self.odo: Odometry | None = None
         self.ekf: PaperEKF | None = None
         # telemetry: CSV text on a stream, or (a list) rows of values for an in-process
@@ -541,16 +547,26 @@ class Master:
                 self._max_step = step
             ekf.predict_wheels(dr, dl)
         r2 = c.reply2
+        floor: tuple[float, float] | None = None  # the position sensor's reading
         if r2 is not None:
             mx = my = mth = None
             if r2.pos_lost:
                 self._pos_lost_seen = True
-            elif self.cfg.ekf_uses_position:
-                mx, my = self._position()
+            else:
+                floor = self._position()
+                if self.cfg.ekf_uses_position:
+                    mx, my = floor
             if not r2.hdg_invalid:
                 mth = self.b2.heading  # as the driver judged it
             c.meas_x, c.meas_y, c.meas_theta = ekf.gate(mx, my, mth)
             ekf.correct(c.meas_x, c.meas_y, c.meas_theta)
+        wheels = (dr + dl) / 2 if c.reply1 is not None else 0.0
+        self._stalled_now = (self.stall_guard.update(c.t_k, wheels, floor)
+                             and not self.recovery.active)
+        if self._stalled_now and floor is not None:
+            # the floor saw the body stop; the wheels' travel since is slip, not motion
+            ekf.x[0], ekf.x[1] = floor
+            self.stall_guard.reset()
 
     def _links(self, c: _Cycle) -> None:
         """A port down (5 consecutive timeouts) is said once and stops the robot; one down
@@ -586,6 +602,13 @@ class Master:
         obs = Observation(t, x, y, th, cfg.goal, cfg.start, dgoal, theta_g, c.theta_err, ob,
                           self.ir.latest() if self.ir is not None else None)
         vr, vl = self.ctrl.step(obs)  # both robot-forward
+        rec = self.recovery
+        if self._stalled_now:
+            self.log(rec.start(t, (x, y, th), math.degrees(wrap_pi(theta_g - th))))
+        if rec.active:
+            vr, vl = rec.command(t, (x, y, th))
+            if not rec.active:
+                self.stall_guard.reset()
         c.vr, c.vl = float(vr), float(vl)
         reached = self.ctrl.finished if self.ctrl.open_loop else dgoal <= cfg.tolerance_m
         if c.reply1 is not None and c.reply1.wdt:
@@ -617,7 +640,8 @@ class Master:
                             ekf_gated=dict(self.ekf.gated if self.ekf is not None else
                                            {"position": 0, "heading": 0, "reopened": 0}),
                             skipped_periods=skipped, sensors=asdict(self.cfg.sensors),
-                            cpu_ms=self._cpu_ms, sent_t=self._sent_t)
+                            cpu_ms=self._cpu_ms, sent_t=self._sent_t,
+                            stalls=self.recovery.stalls)
 
     def _pos_cov(self) -> tuple[float, float, float]:
         assert self.ekf is not None

@@ -4,7 +4,7 @@ The same pure functions as :class:`sim.Simulator` (``lag``, ``arcs``,
 ``running``) run over a leading robot axis, and robot i draws its slip from
 the same seeded stream a single ``Simulator`` with seed ``seeds[i]`` uses, so
 batch and single runs agree step for step.  Sensors other than the encoders
-are not simulated in batch, nor the slip that grows with acceleration and turn rate
+are not simulated in batch, nor obstacles, nor the slip that grows with acceleration and turn rate
 (``slip_per_accel_s2_m``, ``slip_per_turn_s_rad``): a scenario that sets them is refused,
 since a batch that ignored them would not be that scenario's robot.
 """
@@ -34,6 +34,10 @@ class BatchSim:
                 raise ConfigError(f"the batch simulator does not model errors.{k} (set it "
                                   "to 0 for a batch run, or run sim.Simulator)",
                                   source=scenario.source, key=f"errors.{k}")
+        if cfg["obstacles"]:
+            raise ConfigError("the batch simulator has no obstacles (no contact, no ray): "
+                              "drop them for a batch run (obstacles = []), or run "
+                              "sim.Simulator", source=scenario.source, key="obstacles")
         for side in ("left", "right"):
             for k, v in r[side].items():
                 if v is not None:

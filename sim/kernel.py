@@ -31,6 +31,105 @@ def stick(w_prev: float, w: float, travel: float, stiction: float) -> tuple[floa
 
 
 @njit(cache=True)
+def nearest(x: float, y: float, circles: np.ndarray, segments: np.ndarray
+            ) -> tuple[float, float, float, int]:
+    """The nearest obstacle surface to the point (x, y): its distance (from the point, not
+    the body's edge), the unit normal from the surface toward the point, and which
+    obstacle (circles first, then segments; -1 for none)."""
+    best = math.inf
+    nx = 1.0
+    ny = 0.0
+    who = -1
+    for m in range(circles.shape[0]):
+        vx = x - circles[m, 0]
+        vy = y - circles[m, 1]
+        d = math.sqrt(vx * vx + vy * vy)
+        c = d - circles[m, 2]
+        if c < best:
+            best = c
+            who = m
+            if d > 0.0:
+                nx = vx / d
+                ny = vy / d
+    nc = circles.shape[0]
+    for m in range(segments.shape[0]):
+        x1 = segments[m, 0]
+        y1 = segments[m, 1]
+        ex = segments[m, 2] - x1
+        ey = segments[m, 3] - y1
+        L2 = ex * ex + ey * ey  # noqa: N806
+        px = x - x1
+        py = y - y1
+        u = (px * ex + py * ey) / L2 if L2 > 1e-18 else 0.0
+        u = 0.0 if u < 0.0 else 1.0 if u > 1.0 else u
+        vx = px - u * ex
+        vy = py - u * ey
+        d = math.sqrt(vx * vx + vy * vy)
+        if d < best:
+            best = d
+            who = nc + m
+            if d > 0.0:
+                nx = vx / d
+                ny = vy / d
+    return best, nx, ny, who
+
+
+#: a body within this of a surface touches it (m)
+TOUCH_M = 1e-6
+
+#: passes of the projection out of the obstacles in one step (a corner takes two)
+PASSES = 8
+
+
+@njit(cache=True)
+def resolve(x0: float, y0: float, x1: float, y1: float, circles: np.ndarray,
+            segments: np.ndarray, radius: float, friction: float
+            ) -> tuple[float, float, float, int, bool]:
+    """Contact: the body (a disc of ``radius``) moving from (x0, y0), which is clear, toward
+    (x1, y1).  Where the target would put it into an obstacle, the motion into the surface
+    is taken out and the motion along it kept, less friction (``friction`` times the
+    motion into the surface: a push that small sticks); then the body is set on the
+    surface, touching it, and pushed out of any other it would overlap.  Returns (x, y,
+    clearance of the body's edge, the nearest obstacle, whether
+    the motion was changed).  The body never ends inside: where no pass gets it out (a
+    gap narrower than the body), it stays where it was."""
+    c, nx, ny, who = nearest(x1, y1, circles, segments)
+    if c >= radius:
+        return x1, y1, c - radius, who, False
+    dx = x1 - x0
+    dy = y1 - y0
+    dn = dx * nx + dy * ny
+    if dn < 0.0:
+        tx = dx - dn * nx
+        ty = dy - dn * ny
+        tl = math.sqrt(tx * tx + ty * ty)
+        keep = 0.0
+        if tl > 0.0:
+            keep = 1.0 - friction * (-dn) / tl
+            keep = 0.0 if keep < 0.0 else keep
+        x = x0 + tx * keep
+        y = y0 + ty * keep
+    else:
+        x = x1
+        y = y1
+    # onto the surface it was driven into: it ends touching, not short of it
+    c, nx, ny, who = nearest(x, y, circles, segments)
+    x = x + (radius - c) * nx
+    y = y + (radius - c) * ny
+    for _ in range(PASSES):
+        c, nx, ny, who = nearest(x, y, circles, segments)
+        if c >= radius:
+            return x, y, c - radius, who, True
+        x = x + (radius - c) * nx
+        y = y + (radius - c) * ny
+    c, nx, ny, who = nearest(x, y, circles, segments)
+    if c >= radius - 1e-12:
+        return x, y, c - radius, who, True
+    c, nx, ny, who = nearest(x0, y0, circles, segments)
+    return x0, y0, c - radius, who, True
+
+
+@njit(cache=True)
 def steps(n: int, k0: int, ja: int, dt: float,
           tg_l: float, tg_r: float, d0_l: float, d0_r: float, a_l: float, a_r: float,
           c_l: float, c_r: float, stick_l: bool, stick_r: bool, stiction: float,
@@ -44,11 +143,22 @@ def steps(n: int, k0: int, ja: int, dt: float,
           lost_const: bool, lost_a: np.ndarray, lost_b: np.ndarray,
           x: float, y: float, th: float, phl: float, phr: float,
           xs: np.ndarray, ys: np.ndarray, ths: np.ndarray,
-          pfs: np.ndarray, pls: np.ndarray) -> tuple:
+          pfs: np.ndarray, pls: np.ndarray,
+          circles: np.ndarray, segments: np.ndarray, radius: float, friction: float,
+          budget: float, touch: np.ndarray, gap: np.ndarray, slips: np.ndarray) -> tuple:
     """Steps k0+1 .. k0+n of constant wheel inputs; ``ja`` steps since the lag's anchor.
     Fills ``xs``, ``ys``, ``ths`` with the pose after each step (and ``pfs``, ``pls`` with
     the position sensor's two body-frame axes, when it is on) and returns
-    (x, y, th, phl, phr, pf, pl, path, w_l, w_r, lost) after the last one."""
+    (x, y, th, phl, phr, pf, pl, path, w_l, w_r, lost, budget) after the last one.
+
+    Contact (``resolve``): ``budget`` is the travel left before the body can reach any
+    obstacle; each step spends its travel, and where the budget runs out the step is
+    checked, and the budget is the body's clearance again.  ``touch[i]`` is the obstacle
+    the body touches after step i (-1: none or unchecked), ``gap[i]`` its clearance, and
+    ``slips[i]`` the two wheels' travel over the floor that did not move the body, in a
+    step whose motion the obstacle changed.  The wheels turn on as the motor drives
+    them (the encoders count it); the body moves only as far as the obstacle lets it
+    (the position sensor counts that)."""
     # float exponents and np.hypot: numba's float ** int (repeated squaring) and
     # math.hypot (libm) differ from CPython's in the last bits; these two do not
     ak_l = a_l ** float(ja)
@@ -111,6 +221,33 @@ def steps(n: int, k0: int, ja: int, dt: float,
         dx = x1 - x
         dy = y1 - y
         h = np.hypot(dx, dy)
+        touch[i] = -1
+        moved = False
+        along = 0.0
+        across = 0.0
+        slips[2 * i] = 0.0
+        slips[2 * i + 1] = 0.0
+        if radius > 0.0:
+            budget -= h
+            if budget <= TOUCH_M:
+                x1, y1, g, who, moved = resolve(x, y, x1, y1, circles, segments, radius,
+                                                friction)
+                budget = g
+                if g < TOUCH_M:
+                    touch[i] = who
+                    gap[i] = g
+                if moved:
+                    dx = x1 - x
+                    dy = y1 - y
+                    h = np.hypot(dx, dy)
+                    # the body's motion along and across its heading; the wheels' travel
+                    # over the floor that did not move it
+                    c_ph = math.cos(ph)
+                    s_ph = math.sin(ph)
+                    along = dx * c_ph + dy * s_ph
+                    across = dy * c_ph - dx * s_ph
+                    slips[2 * i] = g_l - (along - 0.5 * dth * track)
+                    slips[2 * i + 1] = g_r - (along + 0.5 * dth * track)
         path += h
         lost = lost_const
         if n_win and not lost:
@@ -124,8 +261,12 @@ def steps(n: int, k0: int, ja: int, dt: float,
             # turn at the sensor's offset ahead of the axle
             sat = v_track / (h / dt) if v_track > 0 and h > v_track * dt else 1.0
             miss = (1 - pslip * nsl[i]) if pslip > 0 else 1.0
-            mf = chord * gain_f * sat * miss
-            ml = dth * offset * gain_l * sat * miss
+            if moved:  # the floor under the sensor moved as the body did, not the wheels
+                mf = along * gain_f * sat * miss
+                ml = (dth * offset + across) * gain_l * sat * miss
+            else:
+                mf = chord * gain_f * sat * miss
+                ml = dth * offset * gain_l * sat * miss
             if nz > 0:
                 dist = math.sqrt(h)
                 mf = mf + nz * dist * nx[i]
@@ -141,7 +282,7 @@ def steps(n: int, k0: int, ja: int, dt: float,
         xs[i] = x
         ys[i] = y
         ths[i] = th
-    return x, y, th, phl, phr, pf, pl, path, w_l, w_r, lost
+    return x, y, th, phl, phr, pf, pl, path, w_l, w_r, lost, budget
 
 
 NO_NOISE = np.zeros(0)
@@ -219,10 +360,15 @@ def warm_up() -> None:
     time), with the argument types of the real calls, so that no timed path pays for it:
     a board's first reply waited for it (0.5 s) and the master's start-up probe failed."""
     z = np.zeros(0)
-    steps(0, 0, 0, 0.001, 0.0, 0.0, 0.0, 0.0, 0.9, 0.9, 0.1, 0.1, False, False, 0.0,
-          0.0, 0.0, 0.0, z, z, 0.0, 0.0, 1.0, 1.0, 0.2, 0.0, 1.0, 0.0, True, 1.0, 1.0, 0.0,
-          0.0, 0.0, z, 0.0, z, z, 0.0, 0.0, False, z, z, 0.0, 0.0, 0.0, 0.0, 0.0, np.empty(0),
-          np.empty(0), np.empty(0), np.empty(0), np.empty(0))
+    # without a world and with one (its radius above zero): the same argument types
+    for circles, radius in ((np.zeros((0, 3)), 0.0), (np.zeros((1, 3)), 0.1)):
+        steps(0, 0, 0, 0.001, 0.0, 0.0, 0.0, 0.0, 0.9, 0.9, 0.1, 0.1, False, False, 0.0,
+              0.0, 0.0, 0.0, z, z, 0.0, 0.0, 1.0, 1.0, 0.2, 0.0, 1.0, 0.0, True, 1.0, 1.0,
+              0.0, 0.0, 0.0, z, 0.0, z, z, 0.0, 0.0, False, z, z, 0.0, 0.0, 0.0, 0.0, 0.0,
+              np.empty(0), np.empty(0), np.empty(0), np.empty(0), np.empty(0), circles,
+              np.zeros((0, 4)), radius, 0.3, 0.0, np.empty(0, dtype=np.int64), np.empty(0),
+              np.empty(0))
     no_circles, no_segments = np.zeros((0, 3)), np.zeros((0, 4))
+    resolve(0.0, 0.0, 0.0, 0.0, no_circles, no_segments, 0.1, 0.0)
     ray_hits(0.0, 0.0, z, z, no_circles, no_segments, 1.0, np.empty(0))
     stereo_points(0.0, 0.0, z, z, no_circles, no_segments, 1.0, z, 0.0, 0.5, 6.0, z, z)

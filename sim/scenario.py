@@ -2,7 +2,8 @@
 
 Every key carries its unit in its name (``x_m``, ``theta_deg``, ``rate_hz``,
 ``tau_s``, ``speed_m_s``).  Unknown keys, wrong types, negative sizes and a
-start inside an obstacle are refused with a message naming the file, the key
+start or a goal that the robot's body cannot reach (inside an obstacle, or nearer one
+than its radius) are refused with a message naming the file, the key
 and the problem; a key that looks like a misspelt or mis-united one gets a
 suggestion.  Nothing the user wrote is silently replaced by a default.
 
@@ -70,6 +71,9 @@ SCHEMA: dict[str, Any] = {
         "deadband": _num(0.04, "frac"),
         "stiction_m_s": _num(0.005, "nonneg"),
         "mass_centre_offset_m": _num(0.0, "nonneg"),
+        # the body against an obstacle: the motion along the surface is cut by this times
+        # the motion into it (0: it slides freely; large: it sticks); docs/simulator.md
+        "contact_friction": _num(0.3, "nonneg"),
         "step_s": _num(0.001, "pos"),
         # one wheel's motor where it differs from the robot-wide values above (a twin
         # fitted by ``hil calibrate`` writes both): unset keys take those values
@@ -433,3 +437,13 @@ def _cross_checks(data: dict[str, Any], source: str) -> None:
                 f"the robot (radius {radius:.3f} m) starts inside or touching obstacle "
                 f"{world.names[who[0]]!r} (clearance {clear[0]:.3f} m)",
                 source=source, key="robot.start")
+        g = data.get("goal")
+        if g and g.get("x_m") is not None and g.get("y_m") is not None:
+            clear, who = world.clearance(np.array([g["x_m"]]), np.array([g["y_m"]]))
+            if clear[0] < radius:
+                where = "inside" if clear[0] < 0 else f"{clear[0]:.3f} m from"
+                raise ConfigError(
+                    f"the goal ({g['x_m']:g}, {g['y_m']:g}) is {where} obstacle "
+                    f"{world.names[who[0]]!r}, closer than the robot's radius "
+                    f"({radius:.3f} m): the robot cannot reach it", source=source,
+                    key="goal")

@@ -32,12 +32,29 @@ IR_BEARINGS_DEG = (75.0, 45.0, 15.0, -15.0, -45.0, -75.0, 150.0, 180.0, -150.0)
 
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class CollisionEvent:
+    """One contact of the body with an obstacle: from the step it first touched (within
+    ``kernel.TOUCH_M``) to the first step it was clear again (``end_s``; None while it
+    still touches).  ``push_m``: the deepest the body's edge went into the surface, zero
+    by construction (``kernel.resolve``) to rounding.  ``slip_*_m``: each wheel's travel
+    over the floor that did not move the body, over the contact."""
+
     t_s: float
     x_m: float
     y_m: float
     obstacle: str
+    end_s: float | None = None
+    push_m: float = 0.0
+    slip_left_m: float = 0.0
+    slip_right_m: float = 0.0
+
+    def as_dict(self) -> dict[str, object]:
+        return {"obstacle": self.obstacle, "start_s": round(self.t_s, 4),
+                "end_s": None if self.end_s is None else round(self.end_s, 4),
+                "x_m": round(self.x_m, 4), "y_m": round(self.y_m, 4),
+                "push_m": self.push_m, "slip_left_m": round(self.slip_left_m, 5),
+                "slip_right_m": round(self.slip_right_m, 5)}
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,8 +177,19 @@ class Simulator:
         self._kernel_anchor: tuple | None = None  # and those fixed since the anchor
         self.read = _Readings()
         self.collisions: list[CollisionEvent] = []
-        self._in_contact = False
+        self._touching: CollisionEvent | None = None  # the contact under way
         self._clear_budget = 0.0  # travel left before a contact is possible (m)
+        self.friction = float(r["contact_friction"])
+        # the world as the step loop reads it (its radius 0: no obstacles, nothing checked);
+        # an obstacle the loop names is a circle's index, then the segments'
+        w = self.world
+        self._w_arrays = (np.ascontiguousarray(w.circles, dtype=float),
+                          np.ascontiguousarray(w.segments, dtype=float),
+                          0.0 if w.empty else float(self.radius))
+        self._w_owner = [*w.circle_owner.tolist(), *w.segment_owner.tolist()]
+        self._touch = np.empty(0, dtype=np.int64)  # the step loop's contact outputs
+        self._gap = np.empty(0)
+        self._slips = np.empty(0)
         self.log_every = log_every_steps
         self.truth: list[tuple[float, float, float, float]] = [(0.0, x0, y0, th0)]
         self.late_inputs = 0
@@ -326,6 +354,14 @@ class Simulator:
         dy = np.diff(np.concatenate([[self.y], ys]))
         hs = np.hypot(dx, dy)
         seg_path = float(hs.sum())
+        if not self.world.empty:
+            if self._clear_budget - seg_path <= _kernel().TOUCH_M:
+                # the body may reach an obstacle: contact is step by step (each step's
+                # motion depends on where the one before ended), in the step loop, whose
+                # bits are this engine's wherever nothing is touched
+                self._segment_scalar(end)
+                return
+            self._clear_budget -= seg_path
         self.path_length_m += seg_path
         ps = self.sens["position"]
         lost = self._window_mask("pos_lost", steps) | self._anchor_lost | self.forced["pos_lost"]
@@ -355,8 +391,6 @@ class Simulator:
             self.pos_acc = np.array([pfs[-1], pls[-1]])
         lost = np.asarray(lost)
         self._pos_lost_now = bool(lost[-1]) if lost.ndim else bool(lost)
-        # collisions
-        self._contacts(k0, seg_path, xs, ys)
         # truth log
         idx = np.nonzero(steps % self.log_every == 0)[0]
         if len(idx):
@@ -377,29 +411,6 @@ class Simulator:
         return (1 + ps["scale_error"] + ps["scale_error_fwd"],
                 1 + ps["scale_error"] + ps["scale_error_lat"],
                 float(ps["max_speed_m_s"]), float(ps["offset_m"]), bool(ps["enabled"]))
-
-    def _contacts(self, k0: int, seg_path_m: float, xs: np.ndarray, ys: np.ndarray) -> None:
-        """Collision events for the steps k0+1.. at poses xs, ys (``seg_path_m``: the
-        distance travelled over them).
-
-        Exact per step wherever a contact is possible, skipped where it is not: the
-        clearance at a reference point, less the robot's radius, is a budget of travel in
-        which the body cannot reach any surface (no point of the path is farther from the
-        reference than the path length since it).  Only when a segment would use the budget
-        up are its steps checked, and the reference moves to its end."""
-        if self.world.empty:
-            return
-        self._clear_budget -= seg_path_m
-        if not self._in_contact and self._clear_budget > 1e-9:
-            return
-        clear, who = self.world.clearance(xs, ys)
-        contact = clear < self.radius
-        prev = np.concatenate([[self._in_contact], contact[:-1]])
-        for i in np.nonzero(contact & ~prev)[0]:
-            self.collisions.append(CollisionEvent(float((k0 + 1 + i) * self.dt), float(xs[i]),
-                                                  float(ys[i]), self.world.names[who[i]]))
-        self._in_contact = bool(contact[-1])
-        self._clear_budget = float(clear[-1]) - self.radius
 
     def _segment_scalar(self, end: int) -> None:
         """``_segment`` step by step: the same formulas in the same order
@@ -423,16 +434,23 @@ class Simulator:
         pax, pay = self.pos_acc.tolist()
         phl, phr = self.phi.tolist()
         xs, ys, ths = np.empty((3, n))
+        if len(self._touch) < n:
+            m = max(n, 64)
+            self._touch, self._gap, self._slips = (np.empty(m, dtype=np.int64), np.empty(m),
+                                                   np.empty(2 * m))
         if pos_on:
             if len(self._pfs) < n:
                 self._pfs, self._pls = np.empty(max(n, 64)), np.empty(max(n, 64))
             pfs, pls = self._pfs, self._pls
         else:
             pfs = pls = kernel.NO_NOISE
-        (x, y, th, phl, phr, pax, pay, path, w_l, w_r, lost) = kernel.steps(
+        (x, y, th, phl, phr, pax, pay, path, w_l, w_r, lost, budget) = kernel.steps(
             n, k0, k0 - self._anchor_k, dt, *anchor, ns_l, ns_r, *const[4:18], nsl, nz, nx, ny,
             pax, pay, bool(self._anchor_lost or self.forced["pos_lost"]), *const[18:],
-            float(self.x), float(self.y), float(self.th), phl, phr, xs, ys, ths, pfs, pls)
+            float(self.x), float(self.y), float(self.th), phl, phr, xs, ys, ths, pfs, pls,
+            *self._w_arrays, self.friction, self._clear_budget, self._touch, self._gap,
+            self._slips)
+        self._clear_budget = budget
         log_every = self.log_every
         for i in range((-(k0 + 1)) % log_every, n, log_every):
             self.truth.append(((k0 + 1 + i) * dt, float(xs[i]), float(ys[i]), float(ths[i])))
@@ -441,13 +459,36 @@ class Simulator:
         if pos_on:
             self.pos_acc[0], self.pos_acc[1] = pax, pay
         self._pos_lost_now = bool(lost)
-        self._contacts(k0, path, xs, ys)
+        if self._w_arrays[2] > 0:
+            self._contacts(k0, n, xs, ys)
         self.x, self.y, self.th = x, y, th
         self.w[0], self.w[1] = w_l, w_r
         self.phi[0], self.phi[1] = phl, phr
         self._sample_in(k0 + 1, end, xs, ys, ths, pfs[:n] if pos_on else None,
                         pls[:n] if pos_on else None)
         self.k = end
+
+    def _contacts(self, k0: int, n: int, xs: np.ndarray, ys: np.ndarray) -> None:
+        """The contacts of the step loop's last ``n`` steps (``touch``, ``gap``, ``slips``)."""
+        touch = self._touch[:n]
+        cur = self._touching
+        if cur is None and not (touch >= 0).any():
+            return
+        dt, names, owner = self.dt, self.world.names, self._w_owner
+        for i in range(n):
+            who = int(touch[i])
+            if who >= 0:
+                if cur is None:
+                    cur = CollisionEvent(float((k0 + 1 + i) * dt), float(xs[i]), float(ys[i]),
+                                         names[owner[who]])
+                    self.collisions.append(cur)
+                cur.push_m = max(cur.push_m, -float(self._gap[i]))
+                cur.slip_left_m += float(self._slips[2 * i])
+                cur.slip_right_m += float(self._slips[2 * i + 1])
+            elif cur is not None:
+                cur.end_s = float((k0 + 1 + i) * dt)
+                cur = None
+        self._touching = cur
 
     def _kernel_constants(self) -> tuple:
         """``kernel.steps``' arguments that are fixed for a run, as floats and bools (and

@@ -106,7 +106,7 @@ def test_the_batch_tolerance_catches_a_nudge():
     from sim import Simulator, load_scenario
     from sim.batch import BatchSim
     from sim.simulator import WheelInput
-    sc = load_scenario("default").replace(**{"errors.slip_per_accel_s2_m": 0.0,
+    sc = load_scenario("default").replace(**{"obstacles": [], "errors.slip_per_accel_s2_m": 0.0,
                                              "errors.slip_per_turn_s_rad": 0.0})
     b = BatchSim(sc, [5])
     s = Simulator(sc, seed=5, engine="scalar")

@@ -375,7 +375,8 @@ def test_collision_events_with_time_and_place():
 def test_every_contact_is_found_however_close_the_path_grazes(engine):
     """Contact checks are skipped while the clearance budget says none is possible; against
     a brute-force check of every step, no onset is missed or invented, however the robot
-    weaves along the obstacles' edges."""
+    weaves along the obstacles' edges.  A body touches within ``kernel.TOUCH_M``; it
+    never goes in (tests/test_contact.py)."""
     obstacles = [  # set against the weave's crests and troughs, a few mm deep
         {"type": "wall", "name": "w", "from_m": [0.0, 0.236], "to_m": [3.0, 0.236]},
         {"type": "circle", "name": "c", "x_m": 1.23, "y_m": -0.358, "radius_m": 0.2},
@@ -389,7 +390,9 @@ def test_every_contact_is_found_however_close_the_path_grazes(engine):
         s.advance_to((k + 1) * 0.02 - 0.0137 * (k % 2))
     tr = np.array(s.truth)
     clear, who = s.world.clearance(tr[:, 1], tr[:, 2])
-    contact = clear < s.radius
+    from sim import kernel
+    assert clear.min() >= s.radius - 1e-9
+    contact = clear < s.radius + kernel.TOUCH_M
     onsets = np.nonzero(contact[1:] & ~contact[:-1])[0] + 1
     expected = [(round(tr[i, 0], 9), s.world.names[who[i]]) for i in onsets]
     assert {n for _, n in expected} == {"w", "c", "p"} and len(expected) >= 6
@@ -590,7 +593,7 @@ def test_unknown_engine_is_refused():
 
 
 def test_batch_equals_single(engine):
-    sc = load_scenario("default").replace(**{"errors.delta_max_m_s": 0.01,
+    sc = load_scenario("default").replace(**{"obstacles": [], "errors.delta_max_m_s": 0.01,
                                              "errors.slip_per_accel_s2_m": 0.0,
                                              "errors.slip_per_turn_s_rad": 0.0})
     seeds = [5, 6, 7, 8]

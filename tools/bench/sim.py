@@ -30,7 +30,7 @@ def single(seconds: float, segment_s: float, engine: str = "numpy") -> float:
 
 def batch(n_robots: int, steps: int) -> tuple[float, float]:
     # the batch models the random slip only (sim/batch.py)
-    sc = load_scenario("default").replace(**{"errors.slip_per_accel_s2_m": 0.0,
+    sc = load_scenario("default").replace(**{"obstacles": [], "errors.slip_per_accel_s2_m": 0.0,
                                              "errors.slip_per_turn_s_rad": 0.0})
     b = BatchSim(sc, list(range(n_robots)))
     b.set_targets(np.full((n_robots, 2), 0.3), np.full((n_robots, 2), 0.02))  # not ICD: motor tau

@@ -135,6 +135,8 @@ def run_serial(case: Case) -> dict[str, Any]:
         "sim_s": res.time_s, "wall_s": wall,
         "path_length_m": _path_length(truth[moving, 1:3]),
         "collisions": len(lr.collisions),
+        "contacts": [c.as_dict() for c in lr.collisions],
+        "stalls": lr.result.stalls,
         "smoothness_rad_s": float(np.nansum(np.abs(np.diff(omega)))),
         "final_error_odometry_m": lr.final_error("odometry"),
         "final_error_ekf_m": lr.final_error("ekf"),

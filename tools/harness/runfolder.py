@@ -15,6 +15,7 @@ replayed by exactly the code that watched it live.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -246,12 +247,19 @@ def summarise(out: Path, scenario_name: str, goal: tuple[float, float] | None, r
     rows = _rows(out / "truth.csv")
     truth: list[tuple[float, float, float]] = []
     coll: list[tuple[float, float]] = []
+    contacts: list[dict[str, Any]] = []  # each contact's record, once it ended
+    starts: list[tuple[float, str, float, float]] = []
     for r in rows:
         t, x, y = _f(r.get("t_monotonic")), _f(r.get("x_m")), _f(r.get("y_m"))
         if t is None or x is None or y is None:
             continue
-        if r.get("event"):
+        ev = r.get("event")
+        if ev and str(ev).startswith("contact:"):
+            with contextlib.suppress(ValueError):
+                contacts.append(json.loads(str(ev)[len("contact:"):]))
+        elif ev:
             coll.append((x, y))
+            starts.append((t, str(ev).partition(":")[2], x, y))
         else:
             truth.append((t, x, y))
     t_end = res.t_end if res is not None else (truth[-1][0] if truth else 0.0)
@@ -293,6 +301,8 @@ def summarise(out: Path, scenario_name: str, goal: tuple[float, float] | None, r
         "goal_reached": bool(res.goal_reached) if res is not None else False,
         "reason": reason,
         "collisions": len(coll),
+        "contacts": _contacts(contacts, starts, out),
+        "stalls": getattr(res, "stalls", 0) if res is not None else 0,
         "time_s": _r(res.time_s, 3) if res is not None else 0.0,
         "path_length_m": round(path, 4),
         "final_goal_distance_m": (_r(math.hypot(tx - goal[0], ty - goal[1]))
@@ -325,6 +335,38 @@ def summarise(out: Path, scenario_name: str, goal: tuple[float, float] | None, r
     return summary, tracks
 
 
+def _contacts(done: list[dict[str, Any]], starts: list[tuple[float, str, float, float]],
+              out: Path) -> list[dict[str, Any]]:
+    """Every contact of the run: the rig's record of each (start, end, obstacle, push,
+    wheel slip), and a bare one for a contact the rig had no time to close."""
+    rows = list(done)
+    for _t, name, x, y in starts[len(done):]:
+        rows.append({"obstacle": name, "start_s": None, "end_s": None, "x_m": round(x, 4),
+                     "y_m": round(y, 4), "push_m": None, "slip_left_m": None,
+                     "slip_right_m": None})
+    return rows
+
+
+def _contact_lines(s: dict[str, Any]) -> list[str]:
+    cs = s.get("contacts") or []
+    lines = []
+    for c in cs[:5]:
+        when = ("" if c.get("start_s") is None else
+                f" from {c['start_s']:.2f} s to "
+                + ("the end" if c.get("end_s") is None else f"{c['end_s']:.2f} s"))
+        slip = ("" if c.get("slip_left_m") is None else
+                f", wheel slip {c['slip_left_m'] * 100:.1f} / {c['slip_right_m'] * 100:.1f} cm "
+                f"(left / right), deepest push {c['push_m'] * 1000:.3f} mm")
+        lines.append(f"contact with {c['obstacle']} at ({c['x_m']:.2f}, {c['y_m']:.2f}){when}"
+                     f"{slip}")
+    if len(cs) > 5:
+        lines.append(f"... and {len(cs) - 5} more contacts (summary.json)")
+    if s.get("stalls"):
+        lines.append(f"the master detected {s['stalls']} stall(s) (wheels turning, the floor "
+                     "still) and backed off")
+    return lines
+
+
 def summary_text(s: dict[str, Any]) -> list[str]:
     """The summary's lines for a person; what the run did not reach is said as such."""
     def mm(v: float | None) -> str:
@@ -353,6 +395,7 @@ def summary_text(s: dict[str, Any]) -> list[str]:
         f"{s['stale']['com2']} stale (COM1 / COM2); EKF gated {s['gated']['position']} "
         f"positions, {s['gated']['heading']} headings; largest odometry step "
         f"{mm(s['max_odometry_step_m'])} a period",
+        *_contact_lines(s),
         *_robot_line(s.get("robot") or {}, s.get("sensors") or {}),
         *_cpu_line(s.get("cpu")),
         f"run folder: {s['run_dir']} (telemetry.csv, truth.csv, trajectory.png)",
@@ -404,7 +447,8 @@ def write_can_folder(out: Path, scenario: Any, res: Any, rig: Any, bus_log: str
     nav = res.poses[-1] if res.poses else (0, float("nan"), float("nan"), 0)
     summary = {
         "scenario": scenario.name, "goal_reached": res.goal_reached, "reason": res.reason,
-        "collisions": len(sim.collisions), "time_s": round(res.time_s, 3),
+        "collisions": len(sim.collisions),
+        "contacts": [c.as_dict() for c in sim.collisions], "time_s": round(res.time_s, 3),
         "path_length_m": round(sim.path_length_m, 4),
         "final_goal_distance_m": round(math.hypot(cx - g["x_m"], cy - g["y_m"]), 4),
         "final_error_odometry_m": _r(math.hypot(nav[1] - tx, nav[2] - ty)),

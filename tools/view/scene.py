@@ -225,6 +225,11 @@ class Scene:
         if r.get("t_monotonic") is None:
             return
         t = self._rel(r["t_monotonic"])
+        if str(r.get("event") or "").startswith("contact:"):  # a contact's end and figures
+            self._at(t)
+            self._log("links/events", rr.TextLog(f"contact ended: {r['event'][8:]}",
+                                                 level="WARN"))
+            return
         if r.get("event"):
             self._at(t)
             self._log("links/events", rr.TextLog(f"{r['event']} at ({r['x_m']:.2f}, "
