@@ -73,7 +73,7 @@ class MasterConfig:
     track_m: float = RobotParams.track_m
     wheel_diameter_m: float = RobotParams.wheel_diameter_m
     counts_per_rev: int = icd.COUNTS_PER_REV
-    avoidance: str = "tangent"
+    avoidance: str = "memory"  # master.avoidance.MODES
     controller: str = "choomuang"  # master.controllers.CONTROLLERS
     #: wheel speed at full duty (the controllers' 100 %)
     top_speed_m_s: float = RobotParams.top_speed_m_s
@@ -593,15 +593,22 @@ class Master:
         c.dgoal = dgoal = self._dgoal = math.hypot(cfg.goal[0] - x, cfg.goal[1] - y)
         theta_g = math.atan2(cfg.goal[1] - y, cfg.goal[0] - x)
         pts = self.vision.latest()
+        t = c.t_k - self._t0
         if pts is not self._seen:  # a new frame (the sources hand the same one again)
             self._seen, self._nearest = pts, nearest(pts)
+            self.avoid.observe(t, (x, y, th), pts)
         c.obstacle = ob = self._nearest
-        t = c.t_k - self._t0
-        theta_avoid = self.avoid.theta_avoid(t, th, theta_g, ob, dgoal)
+        theta_avoid = self.avoid.theta_avoid(t, th, theta_g, ob, dgoal, (x, y))
         c.theta_err = math.degrees(wrap_pi(th - theta_avoid))
         obs = Observation(t, x, y, th, cfg.goal, cfg.start, dgoal, theta_g, c.theta_err, ob,
                           self.ir.latest() if self.ir is not None else None)
         vr, vl = self.ctrl.step(obs)  # both robot-forward
+        if self.avoid.blocked and self.ctrl.steered_by_master_avoidance:
+            # a remembered obstacle right ahead: turn on the spot toward the way chosen,
+            # then drive (the FLC alone would drive on while it turns)
+            turn = max(abs(vr - vl) / 2, 20.0)
+            side = 1.0 if wrap_pi(theta_avoid - th) > 0 else -1.0
+            vr, vl = side * turn, -side * turn
         rec = self.recovery
         if self._stalled_now:
             self.log(rec.start(t, (x, y, th), math.degrees(wrap_pi(theta_g - th))))

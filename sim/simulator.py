@@ -48,13 +48,21 @@ class CollisionEvent:
     push_m: float = 0.0
     slip_left_m: float = 0.0
     slip_right_m: float = 0.0
+    #: what the master saw and chose before it, where the harness can say (closed loops)
+    note: str = ""
+
+    def __repr__(self) -> str:
+        end = "the end" if self.end_s is None else f"{self.end_s:.2f} s"
+        return (f"<contact with {self.obstacle} at ({self.x_m:.3f}, {self.y_m:.3f}) from "
+                f"{self.t_s:.2f} s to {end}{'; ' + self.note if self.note else ''}>")
 
     def as_dict(self) -> dict[str, object]:
         return {"obstacle": self.obstacle, "start_s": round(self.t_s, 4),
                 "end_s": None if self.end_s is None else round(self.end_s, 4),
                 "x_m": round(self.x_m, 4), "y_m": round(self.y_m, 4),
                 "push_m": self.push_m, "slip_left_m": round(self.slip_left_m, 5),
-                "slip_right_m": round(self.slip_right_m, 5)}
+                "slip_right_m": round(self.slip_right_m, 5),
+                **({"note": self.note} if self.note else {})}
 
 
 @dataclass(frozen=True, slots=True)

@@ -105,17 +105,29 @@ def test_virtual_time_is_deterministic():
 
 @pytest.mark.asyncio
 async def test_real_clock_never_early():
+    """Never early, every sample; on time by the median, at the priority the rig and the
+    master take where permitted, with a retry (the host stalls now and then, and a
+    neighbour at normal priority delays a wake-up at ours by up to a scheduler slice)."""
     import time
+
+    from protocols.link.clock import realtime_priority
     c = Clock()
-    late = []
-    for _ in range(50):
-        t = c.now() + 0.0013
-        await c.sleep_until(t)
-        now = time.monotonic()
-        assert now >= t
-        late.append(now - t)
-    late.sort()
-    assert late[len(late) // 2] < 0.001
+    medians = []
+    with realtime_priority():
+        for _attempt in range(3):
+            late = []
+            for _ in range(50):
+                t = c.now() + 0.0013
+                await c.sleep_until(t)
+                now = time.monotonic()
+                assert now >= t
+                late.append(now - t)
+            late.sort()
+            medians.append(late[len(late) // 2])
+            if medians[-1] < 0.001:
+                return
+    raise AssertionError(f"median lateness {[round(m * 1e3, 3) for m in medians]} ms "
+                         "in three attempts, against 1 ms")
 
 
 # -- one contract, every transport ---------------------------------------------

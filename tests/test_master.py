@@ -201,6 +201,36 @@ def test_velocity_to_command_mirrored_left_motor():
     assert command_from_velocities(0, 1.0, 0.0).pwm2 == round((0.06 + 0.94 * 0.01) * 255)
 
 
+def test_the_memory_avoidance_keeps_what_it_saw_and_steers_clear_of_all_of_it():
+    """Points seen from one pose are kept in the world frame and steer the robot after they
+    left the camera's view; a path clear of them all is the goal's own direction; points
+    the robot has passed, or seen too long ago, are forgotten."""
+    av = Avoidance("memory")
+    # a wall of points 1 m ahead, across the line, seen from the origin facing +x
+    wall = np.array([[1.0, y, 0.0] for y in np.linspace(-0.3, 0.3, 13)])
+    av.observe(0.0, (0.0, 0.0, 0.0), wall)
+    assert len(av.memory) == 13
+    steer = av.theta_avoid(0.1, 0.0, 0.0, None, 3.0, (0.0, 0.0))
+    assert av.active and abs(steer) > math.radians(15)
+    # nothing in view now, the robot beside the wall's end: still steered clear of it
+    side = math.copysign(1.0, steer)
+    again = av.theta_avoid(0.5, 0.0, 0.0, None, 3.0, (0.6, 0.5 * side))
+    assert av.active and math.copysign(1.0, again) == side, "it kept to its side"
+    # once past (more than 0.6 m beyond the points), they are forgotten
+    assert av.theta_avoid(1.0, 0.0, 0.0, None, 1.0, (1.7, 0.5 * side)) == 0.0
+    assert len(av.memory) == 0 and not av.active
+    # and after forget_s, however near
+    av.observe(2.0, (0.0, 0.0, 0.0), wall)
+    av.theta_avoid(2.0 + av.memory.forget_s + 0.1, 0.0, 0.0, None, 3.0, (0.0, 0.0))
+    assert len(av.memory) == 0
+    # a clear way is the goal's direction, whatever lies aside
+    aside = Avoidance("memory")
+    aside.observe(0.0, (0.0, 0.0, 0.0), np.array([[1.0, 1.2, 0.0]]))
+    assert aside.theta_avoid(0.0, 0.0, 0.3, None, 3.0, (0.0, 0.0)) == 0.3
+    with pytest.raises(ValueError, match="position"):
+        Avoidance("memory").theta_avoid(0.0, 0.0, 0.0, None, 3.0)
+
+
 def test_avoidance_equations():
     ob = Obstacle(2.0, math.radians(5.0))  # ahead, slightly left
     # literal eqs. 24-25: theta_obs = world direction; theta_d < 0 -> theta_g - theta_obs
@@ -212,8 +242,9 @@ def test_avoidance_equations():
     assert steer < -math.radians(4.0)  # obstacle on the left: pass it on its right
     assert av.theta_avoid(0.1, 0.0, 0.0, ob_r, 4.0) > math.radians(4.0)
     # not in the way (far to the side, or beyond the goal) -> the goal direction
-    assert Avoidance().theta_avoid(0, 0, 0.2, Obstacle(2.0, math.radians(60)), 4.0) == 0.2
-    assert Avoidance().theta_avoid(0, 0, 0.2, ob, 1.5) == 0.2
+    assert Avoidance("tangent").theta_avoid(0, 0, 0.2, Obstacle(2.0, math.radians(60)),
+                                            4.0) == 0.2
+    assert Avoidance("tangent").theta_avoid(0, 0, 0.2, ob, 1.5) == 0.2
     assert nearest(np.array([[0.0, 0.0, 0.0]])) is None  # the paper's "no obstacle"
     assert nearest(np.array([[0.3, 0.0, 0], [7.0, 0, 0], [2.0, 1.0, 0]])).d_m == \
         pytest.approx(math.hypot(2, 1))
@@ -224,7 +255,9 @@ def test_default_scenario_closed_loop_virtual():
     r = run_virtual(load_scenario("default"))
     assert r.result.goal_reached and not r.collisions
     g = load_scenario("default").goal
-    assert math.hypot(r.final_truth[0] - g[0], r.final_truth[1] - g[1]) < 0.15
+    # the goal's 0.10 m tolerance, judged on the EKF, plus the EKF's own error at the end
+    # of this path (0.10-0.11 m on seeds 9201-9204, the robot as built)
+    assert math.hypot(r.final_truth[0] - g[0], r.final_truth[1] - g[1]) < 0.25
     assert r.result.com1["exchange_ms_p50"] == pytest.approx(13.0, abs=0.01)  # 12 T + 0.5 ms
     assert r.result.com2["exchange_ms_p50"] == pytest.approx(10.717, abs=0.01)
     assert r.result.missed_periods == 0

@@ -187,8 +187,7 @@ def test_too_few_seeds_is_said_before_the_runs_and_exits_4(tmp_path, capsys):
     import json
 
     from tools.cli import main as cli_main
-    rc = cli_main(["experiment", "choomuang-table5", "--seeds", "2", "--workers", "2",
-                   "--sweep", "sensors.position.scale_error_fwd=0.01,0.02", "--json",
+    rc = cli_main(["experiment", "choomuang-table5", "--seeds", "2", "--workers", "2", "--json",
                    "--out", str(tmp_path / "r")])
     out, err = capsys.readouterr()
     assert rc == 4, err
@@ -198,10 +197,17 @@ def test_too_few_seeds_is_said_before_the_runs_and_exits_4(tmp_path, capsys):
     for v in d["verdicts"]:
         if v["outcome"] == INCONCLUSIVE:
             assert v["seeds_needed"] == 5 and v["smallest_p"] == 0.25
-    assert {p["verdict"] for p in d["sweep"]["points"]} == {INCONCLUSIVE}
-    assert d["sweep"]["flips"] == []  # an undecided point is no flip
     assert [(c["name"], c["outcome"], c["ok"], c["inconclusive"]) for c in d["controls"]] == [
         ("no-position", INCONCLUSIVE, False, True), ("ideal-sensors", INCONCLUSIVE, False, True)]
     assert "control(s) no-position, ideal-sensors" in err
     assert "cannot tell with these seeds" in (tmp_path / "r" / "report.md").read_text()
     assert "**inconclusive**" in (tmp_path / "r" / "report.md").read_text()
+
+
+def test_an_inconclusive_point_of_a_sweep_is_no_flip():
+    from tools.experiments.sensitivity import Axis, Sweep, flips
+    pts = [{"values": {"k": v}, "verdict": o, "verdicts": [{"claim": "c", "outcome": o}]}
+           for v, o in ((1.0, SUPPORTED), (2.0, INCONCLUSIVE), (3.0, SUPPORTED),
+                        (4.0, NOT_SUPPORTED))]
+    got = flips(Sweep([Axis("k", (1.0, 2.0, 3.0, 4.0))], pts, {"k": None}))
+    assert {(f["between"][0], f["between"][1]) for f in got} == {(3.0, 4.0)}

@@ -54,8 +54,10 @@ def add_master_arguments(p: argparse.ArgumentParser) -> None:
                         "open-loop manoeuvre hil calibrate fits from, docs/calibration.md); "
                         "ir-flcao needs IR rangers, which only the in-process runs of hil "
                         "experiment have")
-    p.add_argument("--avoidance", choices=["tangent", "literal", "off"], default="tangent",
-                   help="eqs. 24-26 reading (default tangent; see docs/protocol.md)")
+    p.add_argument("--avoidance", choices=["memory", "tangent", "literal", "off"],
+                   default="memory",
+                   help="memory (default): steer clear of every point the camera saw; "
+                   "tangent, literal: eqs. 24-26 on the nearest point (docs/controllers.md)")
     p.add_argument("--min-duty", type=nonneg_float, default=0.06,
                    help="deadband compensation, fraction of full duty (default 0.06)")
     p.add_argument("--give-up-s", type=nonneg_float, default=3.0,

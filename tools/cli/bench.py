@@ -28,6 +28,8 @@ BENCHES = {
                "virtual-time speed-up and compute p99."),
     "start": ("tools.bench.start", "The master's start: from spawn to its first byte and its "
               "first driving command on the wire."),
+    "avoidance": ("tools.bench.avoidance", "Random layouts no one tuned to: each "
+                  "controller's collision-free and goal rates."),
     "all": ("tools.bench.all", "Every bench, one after the other, each in a process of its "
             "own: the README's table."),
 }

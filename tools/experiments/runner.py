@@ -137,6 +137,7 @@ def run_serial(case: Case) -> dict[str, Any]:
         "collisions": len(lr.collisions),
         "contacts": [c.as_dict() for c in lr.collisions],
         "stalls": lr.result.stalls,
+        "min_clearance_m": _min_clearance(sc, truth),
         "smoothness_rad_s": float(np.nansum(np.abs(np.diff(omega)))),
         "final_error_odometry_m": lr.final_error("odometry"),
         "final_error_ekf_m": lr.final_error("ekf"),
@@ -151,6 +152,16 @@ def run_serial(case: Case) -> dict[str, Any]:
         "truth": {"t": truth_t[::d * 20].tolist(), "x": truth[::d * 20, 1].tolist(),
                   "y": truth[::d * 20, 2].tolist()},
     }
+
+
+def _min_clearance(sc: Any, truth: np.ndarray) -> float | None:
+    """The least gap between the body's edge and any obstacle over the run (m; None
+    without obstacles)."""
+    if not sc.data["obstacles"] or not len(truth):
+        return None
+    from sim.geometry import World
+    clear, _ = World.build(sc.data["obstacles"]).clearance(truth[:, 1], truth[:, 2])
+    return round(float(clear.min()) - sc.data["robot"]["body_diameter_m"] / 2, 5)
 
 
 def run_can(case: Case) -> dict[str, Any]:

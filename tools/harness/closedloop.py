@@ -78,9 +78,12 @@ async def _closed_loop(scenario: Scenario, seed: int | None, faults: dict[str, P
             com1, com2 = opened
         m = Master(master_config_for(scenario, **master_over), com1, com2, SimVision(rig),
                    SimIR(rig) if ir else None)
+        m.avoid.keep_history = True
         res = await m.run()
         assert rig.sim is not None
         rig.sim.advance_to(res.t_end - rig.t0)
+        explain_contacts(rig.sim.collisions, m.avoid.history,
+                         getattr(m, "_t0", rig.t0) - rig.t0)
         for log in logs.values():
             log.complete = True
         return LoopRun(res, list(rig.sim.truth), list(rig.sim.collisions), rig.sim.pose(),
@@ -89,6 +92,28 @@ async def _closed_loop(scenario: Scenario, seed: int | None, faults: dict[str, P
         for t in opened:
             t.close()
         await rig.stop()
+
+
+def explain_contacts(contacts: list[Any], history: list[tuple], loop_start_s: float,
+                     before_s: float = 1.0) -> None:
+    """Each contact's ``note``: what the master saw and chose in the second before it (the
+    nearest point the camera saw, the points it remembered, where it steered against the
+    goal's direction).  ``loop_start_s``: the master's first cycle in the world's time."""
+    for c in contacts:
+        win = [h for h in history if c.t_s - before_s <= h[0] + loop_start_s <= c.t_s]
+        if not win:
+            c.note = "the master had made no decision in the second before"
+            continue
+        seen = [h[1] for h in win if h[1] is not None]
+        near = min(seen) if seen else None
+        t, _, mem, theta_g, chosen = win[-1]
+        c.note = ("in the second before: "
+                  + (f"the camera's nearest point {near[0]:.2f} m at "
+                     f"{math.degrees(near[1]):+.0f} deg" if near else
+                     "the camera saw nothing in range")
+                  + f" ({len(seen)} of {len(win)} cycles); the master remembered {mem} "
+                  f"points and last steered {math.degrees(chosen - theta_g):+.0f} deg off "
+                  "the goal's direction")
 
 
 def run_virtual(scenario: Scenario, seed: int | None = None,

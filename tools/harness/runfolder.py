@@ -301,7 +301,7 @@ def summarise(out: Path, scenario_name: str, goal: tuple[float, float] | None, r
         "goal_reached": bool(res.goal_reached) if res is not None else False,
         "reason": reason,
         "collisions": len(coll),
-        "contacts": _contacts(contacts, starts, out),
+        "contacts": _contacts(contacts, starts, tel),
         "stalls": getattr(res, "stalls", 0) if res is not None else 0,
         "time_s": _r(res.time_s, 3) if res is not None else 0.0,
         "path_length_m": round(path, 4),
@@ -336,14 +336,25 @@ def summarise(out: Path, scenario_name: str, goal: tuple[float, float] | None, r
 
 
 def _contacts(done: list[dict[str, Any]], starts: list[tuple[float, str, float, float]],
-              out: Path) -> list[dict[str, Any]]:
+              tel: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Every contact of the run: the rig's record of each (start, end, obstacle, push,
-    wheel slip), and a bare one for a contact the rig had no time to close."""
-    rows = list(done)
+    wheel slip), and a bare one for a contact the rig had no time to close; each with what
+    the master saw and chose in the second before it (``before``, from its telemetry)."""
+    rows = [dict(r) for r in done]
     for _t, name, x, y in starts[len(done):]:
         rows.append({"obstacle": name, "start_s": None, "end_s": None, "x_m": round(x, 4),
                      "y_m": round(y, 4), "push_m": None, "slip_left_m": None,
                      "slip_right_m": None})
+    for row, (t, _name, _x, _y) in zip(rows, starts, strict=False):
+        win = [r for r in tel if (tt := _f(r.get("t_monotonic"))) is not None
+               and t - 1.0 <= tt <= t]
+        seen = [d for r in win if (d := _f(r.get("obstacle_d_m"))) is not None]
+        last = win[-1] if win else {}
+        row["before"] = {
+            "cycles": len(win),
+            "cycles_avoiding": sum(1 for r in win if _f(r.get("avoiding"))),
+            "nearest_seen_m": round(min(seen), 3) if seen else None,
+            "theta_error_deg": _r(_f(last.get("theta_error_deg")), 1) if last else None}
     return rows
 
 
@@ -357,8 +368,14 @@ def _contact_lines(s: dict[str, Any]) -> list[str]:
         slip = ("" if c.get("slip_left_m") is None else
                 f", wheel slip {c['slip_left_m'] * 100:.1f} / {c['slip_right_m'] * 100:.1f} cm "
                 f"(left / right), deepest push {c['push_m'] * 1000:.3f} mm")
+        b = c.get("before") or {}
+        saw = ("" if not b.get("cycles") else
+               "; the second before: " + (f"nearest obstacle seen {b['nearest_seen_m']:.2f} m"
+                                         if b.get("nearest_seen_m") is not None
+                                         else "no obstacle seen")
+               + f", avoiding in {b['cycles_avoiding']} of {b['cycles']} cycles")
         lines.append(f"contact with {c['obstacle']} at ({c['x_m']:.2f}, {c['y_m']:.2f}){when}"
-                     f"{slip}")
+                     f"{slip}{saw}")
     if len(cs) > 5:
         lines.append(f"... and {len(cs) - 5} more contacts (summary.json)")
     if s.get("stalls"):
