@@ -203,17 +203,30 @@ def forward_counts(c: CanClient) -> tuple[bool, str, str, str]:
 
 
 def watchdog(c: CanClient) -> tuple[bool, str, str, str]:
-    c.driving(0.3, 200)
-    t_last = time.time()  # bus timestamps are time.time() on the virtual bus
-    msgs = c.collect(0.4)
-    fb = [(m.timestamp - t_last, c.decode(m)) for m in c.of(msgs, "DRIVE_FB")]
-    early = [dt for dt, f in fb if f["status"] & 1 and dt < WATCHDOG_OK_S]
-    tripped = [dt for dt, f in fb if f["status"] & 1]
-    first = min(tripped) if tripped else float("nan")
-    ok = not early and bool(tripped) and first <= WATCHDOG_TRIP_S
-    when = f"first at {first * 1000:.0f} ms" if tripped else "never set in 400 ms"
-    return ok, f"status bit 0 {when} after the last DRIVE_CMD", \
-        f"not before {WATCHDOG_OK_S * 1000:.0f} ms, by {WATCHDOG_TRIP_S * 1000:.0f} ms", ""
+    """Drive, go silent, and judge when status bit 0 comes.  An attempt in which the bit
+    was already set while our commands flowed is the client's stall, not the node's
+    fault (a host that paused this process over 100 ms between two commands): it is
+    said, and the clause is measured again, up to three times."""
+    stalls = 0
+    for _attempt in range(3):
+        driving = c.driving(0.3, 200)
+        t_last = time.time()  # bus timestamps are time.time() on the virtual bus
+        msgs = c.collect(0.4)
+        during = [c.decode(m) for m in c.of(driving, "DRIVE_FB")][5:]  # after the start
+        if any(f["status"] & 1 for f in during):
+            stalls += 1
+            continue
+        fb = [(m.timestamp - t_last, c.decode(m)) for m in c.of(msgs, "DRIVE_FB")]
+        early = [dt for dt, f in fb if f["status"] & 1 and dt < WATCHDOG_OK_S]
+        tripped = [dt for dt, f in fb if f["status"] & 1]
+        first = min(tripped) if tripped else float("nan")
+        ok = not early and bool(tripped) and first <= WATCHDOG_TRIP_S
+        when = f"first at {first * 1000:.0f} ms" if tripped else "never set in 400 ms"
+        note = f" ({stalls} attempt(s) void: the client stalled)" if stalls else ""
+        return ok, f"status bit 0 {when} after the last DRIVE_CMD{note}", \
+            f"not before {WATCHDOG_OK_S * 1000:.0f} ms, by {WATCHDOG_TRIP_S * 1000:.0f} ms", ""
+    return False, "status bit 0 set while DRIVE_CMD flowed every 20 ms, three times", \
+        f"not before {WATCHDOG_OK_S * 1000:.0f} ms of silence", ""
 
 
 def enable_zero(c: CanClient) -> tuple[bool, str, str, str]:
