@@ -74,7 +74,7 @@ def _extent(ob: dict[str, Any]) -> tuple[np.ndarray, float]:
 def layouts(kind: str, n: int, seed: int) -> list[list[dict[str, Any]]]:
     """``n`` layouts of ``kind``, the same for the same seed on every host."""
     rng = np.random.default_rng([seed, KINDS.index(kind)])
-    out = []
+    out: list[list[dict[str, Any]]] = []
     while len(out) < n:
         if kind == "single":
             obs = [_obstacle(rng, 0.3)]
