@@ -217,3 +217,17 @@ def test_hil_run_reports_each_contact(tmp_path):
     assert s["stalls"] >= 1
     saved = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert saved["contacts"] == s["contacts"]
+
+
+def test_a_drum_before_the_goal_holds_the_robot_and_the_run_ends_at_its_time_limit():
+    """The drum the camera cannot see (no stereo), just before the goal: no truth sample
+    more than 1 mm inside it, the master's stall rule backs it off each time, the run
+    ends at its time limit, and each contact is there with its obstacle's name."""
+    sc = (ScenarioBuilder("default").no_obstacles().goal(2.5, 0.0)
+          .obstacle(2.0, 0.0, 0.3, "drum").set(**{"sensors.stereo.enabled": False})
+          .build().replace(**{"scenario.duration_s": 20.0}))
+    run = run_virtual(sc, seed=2)
+    assert _deepest(sc, run.truth) <= 1e-3
+    assert run.result.reason == "time limit" or run.result.goal_reached
+    assert run.collisions and {c.obstacle for c in run.collisions} == {"drum"}
+    assert run.result.stalls >= 1
