@@ -556,6 +556,8 @@ class Master:
                 floor = self._position()
                 if self.cfg.ekf_uses_position:
                     mx, my = floor
+            if r2.hdg_invalid:  # board II turns its counts by the compass: no judgement
+                floor = None
             if not r2.hdg_invalid:
                 mth = self.b2.heading  # as the driver judged it
             c.meas_x, c.meas_y, c.meas_theta = ekf.gate(mx, my, mth)

@@ -11,7 +11,8 @@ their reported runs touched an obstacle.  Our decision, in docs/controllers.md:
   none) while the position sensor saw less than ``max_ratio`` of it.  The floor's own
   slip and the sensor's loss above its tracking speed take far less (at most a third
   of the travel in every shipped scenario).  No judgement while POS_LOST or without a
-  valid reading.
+  valid reading, nor while HDG_INVALID (board II turns its counts into X and Y by its
+  compass).
 - **Believe the floor**: on a stall the EKF's position is set to the position sensor's
   reading, the only sensor that saw the body stop.
 - **Back off and turn** (:class:`Recovery`): reverse ``back_m`` at ``back_pct``, turn
@@ -105,8 +106,7 @@ class Recovery:
         if self.phase == "turn":
             turned = abs(math.remainder(th - self._from[2], 2 * math.pi))
             if turned >= math.radians(self.turn_deg) or t - self._t0 > self.max_s:
-                self.phase = ""
-                return 0.0, 0.0
+                self.phase = ""  # the controller's own command this cycle: no stop frame
             p = self.turn_pct * self._side
             return p, -p  # right wheel forward turns left
         return 0.0, 0.0

@@ -158,8 +158,10 @@ def test_every_report_states_a_verdict_from_results(name, tmp_path):
     results = run_cases(cases, workers=2)
     assert all(r["error"] == "" for r in results), [r["error"] for r in results]
     rep = exp.report(results, tmp_path)
-    # one seed: the claims about every run are judged, the paired ones are not checked
-    assert rep.outcome in ("supported", "direction only", "not supported", "not checked")
+    # one seed: the claims about every run are judged, the paired ones are not checked,
+    # or (Table 5's three maps: three pairs of one seed) inconclusive
+    assert rep.outcome in ("supported", "direction only", "not supported", "not checked",
+                           "inconclusive")
     assert rep.verdicts and "Verdict" in rep.markdown
     assert rep.figures and all((tmp_path / f).exists() for f in rep.figures)
     if name == "adaptive-line":  # numbers in the units their names say (metres, not cm)

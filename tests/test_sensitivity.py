@@ -68,11 +68,12 @@ def test_a_bad_sweep_is_a_usage_error_before_anything_runs(args, says, tmp_path,
 
 @pytest.mark.slow
 def test_the_table5_sweep_writes_its_plot_table_and_json(tmp_path):
-    """As a user types it (fewer values and seeds): per value ratio, ci and verdict, the
-    plot and the table in report.md, and where the verdict flips."""
+    """As a user types it (fewer values and seeds, but the 5 the paired test needs to
+    tell at all): per value ratio, ci and verdict, the plot and the table in report.md,
+    and where the verdict flips."""
     out = tmp_path / "rep"
     p = subprocess.run([sys.executable, "-m", "tools.cli", "experiment", "choomuang-table5",
-                        "--sweep", "sensors.position.scale_error_fwd=0:0.03:2", "--seeds", "2",
+                        "--sweep", "sensors.position.scale_error_fwd=0:0.03:2", "--seeds", "5",
                         "--no-controls", "--quiet", "--workers", "2", "--out", str(out),
                         "--json"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
@@ -82,13 +83,13 @@ def test_the_table5_sweep_writes_its_plot_table_and_json(tmp_path):
     assert sw["shipped"] == {"sensors.position.scale_error_fwd": 0.02}
     assert [pt["values"]["sensors.position.scale_error_fwd"] for pt in sw["points"]] == [0, 0.03]
     for pt in sw["points"]:
-        assert pt["runs"] == 6 and pt["failed_runs"] == 0
+        assert pt["runs"] == 15 and pt["failed_runs"] == 0
         assert pt["verdict"] in ("supported", "direction only", "not supported")
         assert pt["ci"][0] <= pt["ratio"] <= pt["ci"][1]
     # the sensor that reads true lets the EKF beat odometry; 3 % too long does not
     lo, hi = sw["points"]
     assert lo["ratio"] < 0.6 < 1.0 < hi["ratio"], (lo["ratio"], hi["ratio"])
-    assert s["runs"] == 18 and s["chosen"] and s["chosen"][0]["key"] == sw["keys"][0]
+    assert s["runs"] == 45 and s["chosen"] and s["chosen"][0]["key"] == sw["keys"][0]
     md = (out / "report.md").read_text()
     assert "## Sensitivity" in md and "![sweep.png](sweep.png)" in md
     assert "## Numbers we chose" in md and "ADNS-2051" in md
