@@ -187,7 +187,7 @@ def test_too_few_seeds_is_said_before_the_runs_and_exits_4(tmp_path, capsys):
     import json
 
     from tools.cli import main as cli_main
-    rc = cli_main(["experiment", "choomuang-table5", "--seeds", "2", "--workers", "2", "--json",
+    rc = cli_main(["experiment", "choomuang-table5", "--seeds", "2", "--workers", "1", "--json",
                    "--out", str(tmp_path / "r")])
     out, err = capsys.readouterr()
     assert rc == 4, err
