@@ -53,6 +53,21 @@ def test_the_bench_s_worst_layouts_stay_clear(path):
     assert not r.collisions
 
 
+@pytest.mark.parametrize("path", sorted((DATA / "touched").glob("*.toml")),
+                         ids=lambda p: p.stem)
+def test_the_one_bench_layout_of_a_thousand_that_touched(path):
+    """The one layout in the bench's 1,000 (seed 1) where the body touched: a side it
+    passed the camera never saw and the box completion did not reach.  Kept for what
+    does hold there: the goal reached, the touch brief, nothing pushed in, and the
+    contact explained."""
+    r = run_virtual(load_scenario(str(path)))
+    assert r.result.goal_reached, r.result.reason
+    assert len(r.collisions) <= 1
+    for c in r.collisions:
+        assert c.push_m <= 1e-9 and c.end_s is not None and c.end_s - c.t_s < 1.0
+        assert "in the second before" in c.note
+
+
 def test_the_paper_s_readings_stay_selectable_and_the_tangent_one_hits_the_box():
     """``tangent`` and ``literal`` still run; on the user's box the tangent reading clips
     its corner (what the memory fixes), and the contact says what the master saw."""
