@@ -216,6 +216,8 @@ class Avoidance:
         self._side = 0.0  # the side of the last detour: +1 left of the goal's direction
         k = np.arange(1, int(self.SPAN / self.STEP) + 1) * self.STEP
         self._offsets = np.stack([k, -k], axis=1).ravel()  # +4, -4, +8, -8 ... deg
+        self._cos = np.array([math.cos(o) for o in self._offsets.tolist()])
+        self._sin = np.array([math.sin(o) for o in self._offsets.tolist()])
         #: the last decision, for a run that must explain itself: (t, remembered points,
         #: the goal's direction, the direction chosen, its clearance (m))
         self.last: tuple[float, int, float, float, float] | None = None
@@ -229,17 +231,29 @@ class Avoidance:
         if self.mode == "memory":
             self.memory.add(t, pose, points)
 
-    def _clearance(self, rel: np.ndarray, dirs: np.ndarray, look: float) -> np.ndarray:
-        """For each direction, the least distance from a remembered point ahead on it to the
-        path of length ``look`` (inf where none is ahead)."""
-        ux, uy = np.cos(dirs), np.sin(dirs)
+    def _units(self, theta: float, offsets: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Unit vectors of ``theta`` plus each offset (the offsets' own when None is given:
+        theta alone), by the angle sum from the C library's cos and sin of each part: the
+        same bits on every host, and no array call into numpy's vector kernels (the
+        master in real time imports no numba either; docs/testing.md, "Determinism")."""
+        c, s = math.cos(theta), math.sin(theta)
+        if offsets is None:
+            return np.array([c]), np.array([s])
+        return c * self._cos - s * self._sin, s * self._cos + c * self._sin
+
+    def _clearance(self, rel: np.ndarray, units: tuple[np.ndarray, np.ndarray],
+                   look: float) -> np.ndarray:
+        """For each direction (its unit vector), the least distance from a remembered point
+        ahead on it to the path of length ``look`` (inf where none is ahead)."""
+        ux, uy = units
         along = rel[:, 0, None] * ux + rel[:, 1, None] * uy  # (N, M)
         ahead = along > 0.0
         u = np.minimum(along, look)
         dx = rel[:, 0, None] - u * ux
         dy = rel[:, 1, None] - u * uy
         d = np.where(ahead, np.hypot(dx, dy), np.inf)
-        return d.min(axis=0) if len(rel) else np.full(len(dirs), np.inf)
+        return d.min(axis=0) if len(rel) else np.full(len(ux), np.inf)
 
     def _by_memory(self, t: float, x: float, y: float, th: float, theta_g: float,
                    d_goal: float) -> float:
@@ -252,7 +266,8 @@ class Avoidance:
         rel = pts - (x, y)
         rel = rel[np.hypot(rel[:, 0], rel[:, 1]) < d_goal + self.clear]  # not past the goal
         look = min(d_goal, self.lookahead)
-        to_goal = self._clearance(rel, np.array([theta_g]), look)[0] if len(rel) else math.inf
+        to_goal = (self._clearance(rel, self._units(theta_g), look)[0] if len(rel)
+                   else math.inf)
         # the goal's own way: clear by the full margin, or, the last half metre, by the
         # narrow one (a goal beside an obstacle is reached, not circled)
         if to_goal >= self.clear or (d_goal < 0.5 and to_goal >= self.radius + self.NARROW_M):
@@ -262,17 +277,15 @@ class Avoidance:
         self.active = True
         # the full margin over the whole look-ahead where the way allows it; then shorter
         # looks (a bending corridor), then a narrow margin; each on the side already
-        # taken first (no dithering between two gaps); else the widest way there is
-        sides = [self._offsets[np.sign(self._offsets) == self._side]] if self._side else []
-        sides.append(self._offsets)
-        found = None
-        # a robot already nearer a point than a margin asks may still go where it gets no
-        # nearer (along a wall it brushes), never nearer
+        # taken first (no dithering between two gaps); else the widest way there is.
+        # A robot already nearer a point than a margin asks may still go where it gets no
+        # nearer (along a wall it brushes), never nearer.
         now = float(np.min(np.hypot(rel[:, 0], rel[:, 1]))) - 0.01
         # only where the camera has looked lately: within ``WINDOW`` of the heading (a way
         # outside it may be a wall the camera never saw, or saw under its 0.5 m)
         all_offs = self._offsets
         dirs_all = theta_g + all_offs
+        units = self._units(theta_g, all_offs)
         in_view = np.abs(np.remainder(dirs_all - th + math.pi, 2 * math.pi) - math.pi
                          ) <= self.WINDOW
         same = (np.sign(all_offs) == self._side) if self._side else None
@@ -282,7 +295,7 @@ class Avoidance:
         for window in (True, False):
             for ahead in dict.fromkeys((look, min(look, 0.6), min(look, self.BRAKE_M))):
                 if ahead not in cache:
-                    cache[ahead] = self._clearance(near, dirs_all, ahead)
+                    cache[ahead] = self._clearance(near, units, ahead)
                 clear_all = cache[ahead]
                 for need in (min(self.clear, now), min(self.radius + self.NARROW_M, now)):
                     ok_all = clear_all >= need
@@ -301,7 +314,7 @@ class Avoidance:
                 break
         turn_first = found is None or not bool(in_view[found[2]])
         if found is None:  # no way at all: the widest, turned to on the spot
-            clear_all = self._clearance(near, dirs_all, min(look, self.BRAKE_M))
+            clear_all = self._clearance(near, units, min(look, self.BRAKE_M))
             found = (all_offs, clear_all, int(np.argmax(clear_all)))
         offs, clear, i = found
         dirs = theta_g + offs
@@ -310,7 +323,7 @@ class Avoidance:
         self.last = (t, len(pts), theta_g, out, float(clear[i]))
         # the way the robot is heading now, the next ``brake_m``: blocked, it turns on
         # the spot (``blocked``) before it drives on
-        ahead = self._clearance(rel, np.array([th]), self.BRAKE_M)[0]
+        ahead = self._clearance(rel, self._units(th), self.BRAKE_M)[0]
         self.blocked = turn_first or ahead < min(self.radius + self.NARROW_M, now)
         return out
 
