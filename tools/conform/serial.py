@@ -189,10 +189,14 @@ def parse2(raw: bytes) -> board2.Reply:
 
 # -- the clauses ---------------------------------------------------------------------------
 def _series(c: Conformance, port: Port, req: bytes, n: int, rounds: int = 40
-            ) -> tuple[list[float], list[float], list[float], list[float]]:
-    """Exchange times, first-byte turnarounds, earliness margins, byte spacings."""
+            ) -> tuple[list[float], list[float], list[float], list[list[float]]]:
+    """Exchange times, first-byte turnarounds, earliness margins, and each reply's byte
+    spacings (a list per reply)."""
     T = c.T
-    ex, turn, early, spacing = [], [], [], []
+    ex: list[float] = []
+    turn: list[float] = []
+    early: list[float] = []
+    spacing: list[list[float]] = []
     missed = 0
     for i in range(rounds):
         # a host stall (40-90 ms here, now and then) may hold one reply: wait longer than the
@@ -207,7 +211,7 @@ def _series(c: Conformance, port: Port, req: bytes, n: int, rounds: int = 40
         ex.append(st[-1] - t)
         turn.append(st[0] - t - len(req) * T - T)
         early += [t + len(req) * T + (k + 1) * T - s for k, s in enumerate(st)]
-        spacing += [b - a for a, b in zip(st, st[1:], strict=False)]
+        spacing.append([b - a for a, b in zip(st, st[1:], strict=False)])
         time.sleep(0.005)
     return ex, turn, early, spacing
 
@@ -221,12 +225,25 @@ def never_early(c: Conformance):
 
 
 def byte_spacing(c: Conformance):
+    """The median spacing over the replies read as the wire paced them.  No UART puts two
+    bytes on the line within half a byte time, so a reply with a gap that short was read
+    in a bunch after the reader was held up (a busy host): it is left out, and said.  A
+    board that does not pace bunches every reply, and fails."""
     _, _, _, s1 = _series(c, c.com1, Command(seq=0).encode(), 7)
     _, _, _, s2 = _series(c, c.com2, b"A", 9)
-    med = statistics.median(s1 + s2)
+    replies = [g for g in s1 + s2 if g]
+    bunched = [g for g in replies if min(g) < 0.5 * c.T]
+    paced = [x for g in replies if min(g) >= 0.5 * c.T for x in g]
     tol = max(SPACING_TOL, SPACING_JITTER_S / c.T)
-    return abs(med - c.T) / c.T < tol, f"median spacing {med * 1e3:.4f} ms", \
-        f"{c.T * 1e3:.4f} ms +- {tol:.1%}", ""
+    budget = f"{c.T * 1e3:.4f} ms +- {tol:.1%}"
+    if len(bunched) * 2 > len(replies) or not paced:
+        return False, (f"bytes bunched in {len(bunched)} of {len(replies)} replies (gaps "
+                       "under half a byte: not paced, or the reader held up throughout)"), \
+            budget, ""
+    med = statistics.median(paced)
+    left = (f" ({len(bunched)} of {len(replies)} replies read bunched after a reader "
+            "stall, left out)" if bunched else "")
+    return abs(med - c.T) / c.T < tol, f"median spacing {med * 1e3:.4f} ms{left}", budget, ""
 
 
 def turnaround(c: Conformance):
