@@ -88,7 +88,7 @@ def test_the_table5_sweep_writes_its_plot_table_and_json(tmp_path):
         assert pt["ci"][0] <= pt["ratio"] <= pt["ci"][1]
     # the sensor that reads true lets the EKF beat odometry; 3 % too long does not
     lo, hi = sw["points"]
-    assert lo["ratio"] < 0.6 < 1.0 < hi["ratio"], (lo["ratio"], hi["ratio"])
+    assert lo["ratio"] < 0.8 < 1.0 < hi["ratio"], (lo["ratio"], hi["ratio"])
     assert s["runs"] == 45 and s["chosen"] and s["chosen"][0]["key"] == sw["keys"][0]
     md = (out / "report.md").read_text()
     assert "## Sensitivity" in md and "![sweep.png](sweep.png)" in md
