@@ -218,9 +218,6 @@ class Avoidance:
         self._offsets = np.stack([k, -k], axis=1).ravel()  # +4, -4, +8, -8 ... deg
         self._cos = np.array([math.cos(o) for o in self._offsets.tolist()])
         self._sin = np.array([math.sin(o) for o in self._offsets.tolist()])
-        #: the last decision, for a run that must explain itself: (t, remembered points,
-        #: the goal's direction, the direction chosen, its clearance (m))
-        self.last: tuple[float, int, float, float, float] | None = None
         #: every decision: (t, the nearest point seen (m, bearing rad) or None, remembered
         #: points, the goal's direction, the direction chosen), when ``keep_history``
         self.keep_history = False
@@ -272,7 +269,6 @@ class Avoidance:
         # narrow one (a goal beside an obstacle is reached, not circled)
         if to_goal >= self.clear or (d_goal < 0.5 and to_goal >= self.radius + self.NARROW_M):
             self._side = 0.0
-            self.last = (t, len(pts), theta_g, theta_g, math.inf)
             return theta_g
         self.active = True
         # the full margin over the whole look-ahead where the way allows it; then shorter
@@ -320,7 +316,6 @@ class Avoidance:
         dirs = theta_g + offs
         self._side = float(np.sign(offs[i]))
         out = wrap_pi(float(dirs[i]))
-        self.last = (t, len(pts), theta_g, out, float(clear[i]))
         # the way the robot is heading now, the next ``brake_m``: blocked, it turns on
         # the spot (``blocked``) before it drives on
         ahead = self._clearance(rel, self._units(th), self.BRAKE_M)[0]

@@ -126,12 +126,6 @@ def sinc(x: Any) -> Any:
     return sin(y) / y
 
 
-def hypot(x: Any, y: Any) -> Any:
-    """``np.hypot``: numpy takes it from the C library on every host already (it has no
-    vector kernel for it); here so that the loop names one module for all of them."""
-    return np.hypot(x, y)
-
-
 NUMPY = {"exp": np.exp, "sin": np.sin, "cos": np.cos, "arcsin": np.arcsin, "log": np.log,
          "tanh": np.tanh, "arctan2": np.arctan2, "power": np.power}
 
