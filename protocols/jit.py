@@ -2,6 +2,10 @@
 
 - ``HIL_NO_JIT=1`` in the environment: every compiled function runs as the plain Python
   it is written in (the same results to the bit; tests/test_determinism.py).
+- ``njit_borrowed``: for code that only works on the arrays it is given (the 8051 core and
+  its chip), with numba's reference counts on arrays off.  Each array passed to a call
+  it does not inline costs two atomic operations there; in the core's one big function
+  that made a direct-address instruction ten times slower than a register one.
 - Intel's SVML is never used: numba would vectorise ``math.exp`` and friends with it
   where the ``icc_rt`` package is installed, and its results differ from the C library's
   in the last bit (docs/testing.md, "Determinism").
@@ -18,7 +22,7 @@ from typing import Any
 
 os.environ.setdefault("NUMBA_DISABLE_INTEL_SVML", "1")
 
-__all__ = ["COMPILED", "cache_follows", "njit"]
+__all__ = ["COMPILED", "cache_follows", "njit", "njit_borrowed"]
 
 try:
     if os.environ.get("HIL_NO_JIT"):
@@ -30,6 +34,18 @@ except ImportError:  # pragma: no cover - numba is a dependency; this is the esc
 
     def njit(*_args: Any, **_kwargs: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:  # type: ignore[no-redef]  # noqa: E501
         return lambda fn: fn
+
+
+def njit_borrowed(**options: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``njit(cache=True)`` without numba's runtime (NRT): no reference counts taken on
+    the arrays, which the caller keeps alive.  Such a function cannot make an array (numba
+    refuses to compile it); where numba has no such option, plain ``njit``."""
+    if not COMPILED:
+        return lambda fn: fn
+    from numba.core.options import DefaultOptions
+    if hasattr(DefaultOptions, "_nrt"):
+        options["_nrt"] = False
+    return njit(cache=True, **options)
 
 
 def cache_follows(namespace: dict[str, Any], files: list[str], name: str) -> bool:

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from protocols.jit import COMPILED, njit
+from protocols.jit import COMPILED, njit_borrowed
 
 from . import periph as P
 from .isa import CONDITIONAL, CYCLES, INTERRUPT_CYCLES, LENGTH
@@ -69,7 +69,7 @@ _CONDITIONAL = np.frombuffer(CONDITIONAL, dtype=np.uint8)
 _i: Callable[[Any], int] = np.int64  # type: ignore[assignment]
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _parity(v: int) -> int:
     v ^= v >> 4
     v ^= v >> 2
@@ -77,7 +77,7 @@ def _parity(v: int) -> int:
     return v & 1
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _rd(iram: np.ndarray, sfr: np.ndarray, pins: np.ndarray, hooks: np.ndarray,
         st: np.ndarray, addr: int, now: int) -> int:
     if addr < 0x80:
@@ -94,7 +94,7 @@ def _rd(iram: np.ndarray, sfr: np.ndarray, pins: np.ndarray, hooks: np.ndarray,
     return _i(sfr[addr - 0x80])
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _latch(iram: np.ndarray, sfr: np.ndarray, pins: np.ndarray, hooks: np.ndarray,
            st: np.ndarray, addr: int, now: int) -> int:
     if addr == 0x80 or addr == 0x90 or addr == 0xA0 or addr == 0xB0:
@@ -102,7 +102,7 @@ def _latch(iram: np.ndarray, sfr: np.ndarray, pins: np.ndarray, hooks: np.ndarra
     return _rd(iram, sfr, pins, hooks, st, addr, now)
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _wr(iram: np.ndarray, sfr: np.ndarray, pins: np.ndarray, hooks: np.ndarray,
         st: np.ndarray, out: np.ndarray, tr: np.ndarray, tn: np.ndarray, addr: int,
         now: int, pc: int, v: int) -> None:
@@ -116,7 +116,7 @@ def _wr(iram: np.ndarray, sfr: np.ndarray, pins: np.ndarray, hooks: np.ndarray,
         _event(tr, tn, now, T_SFR, tn[AT], addr, _i(sfr[addr - 0x80]))
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _event(tr: np.ndarray, tn: np.ndarray, clock: int, kind: int, pc: int, a: int, b: int
            ) -> None:
     n = tn[NEV]
@@ -128,19 +128,19 @@ def _event(tr: np.ndarray, tn: np.ndarray, clock: int, kind: int, pc: int, a: in
     tn[NEV] = n + 1
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _bit_byte(bit: int) -> int:
     return 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _push(iram: np.ndarray, sfr: np.ndarray, v: int) -> None:
     sp = (_i(sfr[_SP]) + 1) & 0xFF
     sfr[_SP] = sp
     iram[sp] = v
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _pop(iram: np.ndarray, sfr: np.ndarray) -> int:
     sp = _i(sfr[_SP])
     v = _i(iram[sp])
@@ -148,7 +148,7 @@ def _pop(iram: np.ndarray, sfr: np.ndarray) -> int:
     return v
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _rel(code: np.ndarray, pc_next: int, at: int) -> int:
     d = _i(code[at & 0xFFFF])
     if d & 0x80:
@@ -156,7 +156,7 @@ def _rel(code: np.ndarray, pc_next: int, at: int) -> int:
     return (pc_next + d) & 0xFFFF
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _hooked(hooks: np.ndarray, st: np.ndarray, addr: int, how: int) -> bool:
     """Whether the instruction is the Python core's: a Python hook on ``addr`` (a read
     hook's value not yet given, ``st[GIVEN]``; the SFR is put in ``st[ASK]``)."""
@@ -166,14 +166,14 @@ def _hooked(hooks: np.ndarray, st: np.ndarray, addr: int, how: int) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _ret(reg: np.ndarray, pc: int, cycles: int, why: int) -> int:
     reg[PC] = pc
     reg[CLOCK] = cycles
     return why
 
 
-@njit(cache=True)
+@njit_borrowed()
 def run(mem: tuple[np.ndarray, ...], chip_arrays: tuple[np.ndarray, ...], reg: np.ndarray
         ) -> int:
     """``mem``: the core's memory (code, iram, sfr, xram, pins, hooks), coverage (hits,

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from protocols.jit import cache_follows, njit
+from protocols.jit import cache_follows, njit_borrowed
 
 from . import regs as R
 
@@ -74,7 +74,7 @@ def new_state() -> np.ndarray:
     return st
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _fault(st: np.ndarray, code: int, pc: int) -> None:
     if st[FAULT] == 0:
         st[FAULT] = code
@@ -82,17 +82,17 @@ def _fault(st: np.ndarray, code: int, pc: int) -> None:
 
 
 # -- timers 0 and 1 --------------------------------------------------------------------
-@njit(cache=True)
+@njit_borrowed()
 def _mode(sfr: np.ndarray, n: int) -> int:
     return (_i(sfr[_TMOD]) >> (4 * n)) & 0x03
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _wrap(mode: int) -> int:
     return 0x2000 if mode == 0 else (0x10000 if mode == 1 else 0x100)
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _counts_clocks(sfr: np.ndarray, pins: np.ndarray, n: int) -> bool:
     tmod = _i(sfr[_TMOD]) >> (4 * n)
     if not _i(sfr[_TCON]) & (R.TR0 if n == 0 else R.TR1):
@@ -104,17 +104,17 @@ def _counts_clocks(sfr: np.ndarray, pins: np.ndarray, n: int) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _prescale(sfr: np.ndarray, n: int) -> int:
     return 4 if _i(sfr[_CKCON]) & (0x08 if n == 0 else 0x10) else 12
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _th(n: int) -> int:
     return _TH0 if n == 0 else _TH1
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _sync(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, n: int, now: int) -> None:
     mode = _mode(sfr, n)
     if mode != 3:
@@ -135,7 +135,7 @@ def _sync(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, n: int, now: int) -
     st[T0AT + 2 * n] = now
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _overflow_at(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, n: int, pc: int) -> int:
     if not _i(sfr[_IE]) & (0x02 if n == 0 else 0x08) or not _counts_clocks(sfr, pins, n):
         return R.NEVER
@@ -147,7 +147,7 @@ def _overflow_at(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, n: int, pc: 
     return _i((st[T0AT + 2 * n] // p + _wrap(mode) - st[T0V + 2 * n]) * p)
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _overflow(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, n: int, pc: int) -> None:
     at = _overflow_at(sfr, pins, st, n, pc)
     st[T0V + 2 * n] = _i(sfr[_th(n)]) if _mode(sfr, n) == 2 else 0
@@ -156,7 +156,7 @@ def _overflow(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, n: int, pc: int
     st[IRQ] = UNKNOWN
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _regs(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, n: int, now: int
           ) -> tuple[int, int]:
     _sync(sfr, pins, st, n, now)
@@ -169,7 +169,7 @@ def _regs(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, n: int, now: int
     return v >> 8 & 0xFF, v & 0xFF
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _write_timer(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, reg: int, v: int,
                  now: int) -> None:
     n = 0 if reg == R.TL0 or reg == R.TH0 else 1
@@ -186,24 +186,24 @@ def _write_timer(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, reg: int, v:
 
 
 # -- timer 2 ---------------------------------------------------------------------------
-@njit(cache=True)
+@njit_borrowed()
 def _t2_baud(sfr: np.ndarray) -> bool:
     return (_i(sfr[_T2CON]) & (R.RCLK | R.TCLK)) != 0
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _t2_prescale(sfr: np.ndarray) -> int:
     if _t2_baud(sfr):
         return 2
     return 4 if _i(sfr[_CKCON]) & 0x20 else 12
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _t2_value(sfr: np.ndarray) -> int:
     return _i(sfr[_TH2]) << 8 | _i(sfr[_TL2])
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _t2_overflow_at(sfr: np.ndarray, st: np.ndarray) -> int:
     if not _i(sfr[_IE]) & 0x20 or not _i(sfr[_T2CON]) & R.TR2 or _t2_baud(sfr):
         return R.NEVER
@@ -211,7 +211,7 @@ def _t2_overflow_at(sfr: np.ndarray, st: np.ndarray) -> int:
     return _i((st[T2AT] // p + 0x10000 - _t2_value(sfr)) * p)
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _t2_sync(sfr: np.ndarray, st: np.ndarray, now: int) -> None:
     if _i(sfr[_T2CON]) & R.TR2:
         p = _t2_prescale(sfr)
@@ -227,7 +227,7 @@ def _t2_sync(sfr: np.ndarray, st: np.ndarray, now: int) -> None:
     st[T2AT] = now
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _t2_overflow(sfr: np.ndarray, st: np.ndarray) -> None:
     at = _t2_overflow_at(sfr, st)
     cap = _i(sfr[_RCAP2H]) << 8 | _i(sfr[_RCAP2L])
@@ -240,7 +240,7 @@ def _t2_overflow(sfr: np.ndarray, st: np.ndarray) -> None:
 
 
 # -- serial port -----------------------------------------------------------------------
-@njit(cache=True)
+@njit_borrowed()
 def bit_clocks(sfr: np.ndarray) -> int:
     """Clocks per bit of the rate the firmware set up, 0 if no source runs."""
     if _t2_baud(sfr):
@@ -263,7 +263,7 @@ def bit_clocks(sfr: np.ndarray) -> int:
     return div * per * _prescale(sfr, 1)
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _out(out: np.ndarray, st: np.ndarray, kind: int, clock: int, value: int) -> None:
     k = st[NOUT]
     out[k, 0] = kind
@@ -272,7 +272,7 @@ def _out(out: np.ndarray, st: np.ndarray, kind: int, clock: int, value: int) -> 
     st[NOUT] = k + 1
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _write_sbuf(sfr: np.ndarray, st: np.ndarray, out: np.ndarray, v: int, now: int,
                 pc: int) -> None:
     bit = bit_clocks(sfr)
@@ -288,7 +288,7 @@ def _write_sbuf(sfr: np.ndarray, st: np.ndarray, out: np.ndarray, v: int, now: i
     st[DIRTY] = 1
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _rx(sfr: np.ndarray, st: np.ndarray, byte: int) -> None:
     scon = _i(sfr[_SCON])
     if not scon & R.REN:
@@ -302,19 +302,19 @@ def _rx(sfr: np.ndarray, st: np.ndarray, byte: int) -> None:
 
 
 # -- the watchdog ----------------------------------------------------------------------
-@njit(cache=True)
+@njit_borrowed()
 def _wd_interval(sfr: np.ndarray) -> int:
     return 1 << (17 + 3 * (_i(sfr[_CKCON]) >> 6))
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _wd_event_at(sfr: np.ndarray, st: np.ndarray) -> int:
     if _i(sfr[_WDCON]) & R.EWT or _i(sfr[_EIE]) & R.EWDI:
         return _i(min(st[WDNEXT], st[WDRESET]))
     return _i(st[WDRESET])
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _wd_sync(sfr: np.ndarray, st: np.ndarray, now: int) -> None:
     if st[WDNEXT] > now:
         return
@@ -328,7 +328,7 @@ def _wd_sync(sfr: np.ndarray, st: np.ndarray, now: int) -> None:
     st[IRQ] = UNKNOWN
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _write_ta(st: np.ndarray, v: int, now: int) -> None:
     if v == 0xAA:
         st[TAAA] = now
@@ -340,7 +340,7 @@ def _write_ta(st: np.ndarray, v: int, now: int) -> None:
         st[TA55] = -R.NEVER
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _write_wdcon(sfr: np.ndarray, st: np.ndarray, v: int, now: int) -> int:
     _wd_sync(sfr, st, now)
     old = _i(sfr[_WDCON])
@@ -355,13 +355,13 @@ def _write_wdcon(sfr: np.ndarray, st: np.ndarray, v: int, now: int) -> int:
     return v
 
 
-@njit(cache=True)
+@njit_borrowed()
 def power_on(sfr: np.ndarray, st: np.ndarray, at: int) -> None:
     sfr[_CKCON] = 0x01
     st[WDNEXT] = at + _wd_interval(sfr)
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _watchdog_reset(sfr: np.ndarray, st: np.ndarray, out: np.ndarray, lvl: np.ndarray,
                     at: int) -> None:
     """The chip's registers as after power-on (the core's, as ``Cpu.reset(ram=False)``:
@@ -394,7 +394,7 @@ def _watchdog_reset(sfr: np.ndarray, st: np.ndarray, out: np.ndarray, lvl: np.nd
 
 
 # -- pins and interrupts ---------------------------------------------------------------
-@njit(cache=True)
+@njit_borrowed()
 def _pin(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, port: int, bit: int,
          level: int, now: int, pc: int) -> None:
     old = _i(pins[port]) >> bit & 1
@@ -428,7 +428,7 @@ def _pin(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, port: int, bit: int,
     st[IRQ] = UNKNOWN
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _requests(sfr: np.ndarray, pins: np.ndarray) -> int:
     tcon, scon, t2con = _i(sfr[_TCON]), _i(sfr[_SCON]), _i(sfr[_T2CON])
     p3 = _i(pins[R.P3])
@@ -450,7 +450,7 @@ def _requests(sfr: np.ndarray, pins: np.ndarray) -> int:
     return r
 
 
-@njit(cache=True)
+@njit_borrowed()
 def poll(sfr: np.ndarray, pins: np.ndarray) -> int:
     """The highest pending enabled request as vector | priority << 16, -1 none."""
     ie = _i(sfr[_IE])
@@ -472,7 +472,7 @@ def poll(sfr: np.ndarray, pins: np.ndarray) -> int:
     return best | best_prio << 16
 
 
-@njit(cache=True, inline="always")
+@njit_borrowed(inline="always")
 def pending(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray) -> int:
     """``Chip._pending``: -1, or vector | priority << 16; it ends idle mode."""
     if st[IRQ] == UNKNOWN:
@@ -484,7 +484,7 @@ def pending(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray) -> int:
     return best
 
 
-@njit(cache=True, inline="always")
+@njit_borrowed(inline="always")
 def vectored(sfr: np.ndarray, st: np.ndarray, vector: int) -> None:
     clear = 0
     for k in range(_VECTORS.shape[0]):
@@ -495,7 +495,7 @@ def vectored(sfr: np.ndarray, st: np.ndarray, vector: int) -> None:
     st[IRQ] = UNKNOWN
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _control(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, reg: int, v: int,
              now: int) -> None:
     if reg == R.IE and not (_i(sfr[_IE]) ^ v) & ~R.EA & 0xFF:
@@ -511,7 +511,7 @@ def _control(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, reg: int, v: int
 
 
 # -- the core's way in -----------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit_borrowed()
 def read(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, addr: int, now: int) -> int:
     """A read of a chip SFR by an instruction at clock ``now``."""
     st[TOUCHED] = 1
@@ -533,7 +533,7 @@ def read(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, addr: int, now: int)
     return _i(sfr[addr - 0x80])
 
 
-@njit(cache=True, inline="always")
+@njit_borrowed()
 def write(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, out: np.ndarray, addr: int,
           v: int, now: int, pc: int) -> int:
     """A write to a chip SFR at clock ``now``, before the store: what the register takes."""
@@ -565,7 +565,7 @@ def write(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, out: np.ndarray, ad
 
 
 # -- time ------------------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit_borrowed(inline="always")
 def _next_event(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, ev: np.ndarray,
                 pc: int) -> int:
     nxt = ev[0, 0] if st[NEV] else R.NEVER
@@ -573,7 +573,7 @@ def _next_event(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, ev: np.ndarra
     return _i(min(nxt, _t2_overflow_at(sfr, st), st[TIAT], _wd_event_at(sfr, st)))
 
 
-@njit(cache=True)
+@njit_borrowed()
 def next_event(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, ev: np.ndarray,
                now: int, pc: int, ms: int) -> int:
     """``Chip.next_event``: the next event, and within ``ms`` clocks while awake."""
@@ -584,18 +584,18 @@ def next_event(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, ev: np.ndarray
     return _i(min(st[NEXT], now + ms))
 
 
-@njit(cache=True)
+@njit_borrowed()
 def awake(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray) -> bool:
     return not st[IDLE] or pending(sfr, pins, st) >= 0
 
 
 # -- the events' queue: a binary heap of rows (clock, seq, kind, a, b) ------------------
-@njit(cache=True)
+@njit_borrowed()
 def _before(ev: np.ndarray, i: int, j: int) -> bool:
     return bool(ev[i, 0] < ev[j, 0] or (ev[i, 0] == ev[j, 0] and ev[i, 1] < ev[j, 1]))
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _swap(ev: np.ndarray, i: int, j: int) -> None:
     for k in range(5):
         t = ev[i, k]
@@ -603,7 +603,7 @@ def _swap(ev: np.ndarray, i: int, j: int) -> None:
         ev[j, k] = t
 
 
-@njit(cache=True)
+@njit_borrowed()
 def push(ev: np.ndarray, st: np.ndarray, at: int, kind: int, a: int, b: int) -> None:
     """An event (the caller has made room: ``st[NEV] < len(ev)``)."""
     st[SEQ] += 1
@@ -623,7 +623,7 @@ def push(ev: np.ndarray, st: np.ndarray, at: int, kind: int, a: int, b: int) -> 
     st[DIRTY] = 1
 
 
-@njit(cache=True)
+@njit_borrowed()
 def push_pulses(ev: np.ndarray, st: np.ndarray, start: int, span: int, n: int,
                 port: int, bit: int) -> None:
     """``n`` pulses spread evenly over ``span`` clocks from ``start`` (room made)."""
@@ -631,7 +631,7 @@ def push_pulses(ev: np.ndarray, st: np.ndarray, start: int, span: int, n: int,
         push(ev, st, start + (k + 1) * span // (n + 1), EV_PULSE, port << 8 | bit, 0)
 
 
-@njit(cache=True)
+@njit_borrowed()
 def _pop(ev: np.ndarray, st: np.ndarray) -> None:
     last = st[NEV] - 1
     st[NEV] = last
@@ -652,7 +652,7 @@ def _pop(ev: np.ndarray, st: np.ndarray) -> None:
         i = c
 
 
-@njit(cache=True)
+@njit_borrowed()
 def events_due(sfr: np.ndarray, pins: np.ndarray, st: np.ndarray, ev: np.ndarray,
                out: np.ndarray, lvl: np.ndarray, now: int, pc: int) -> bool:
     """``Chip._events_due``; True where the watchdog reset the chip (the caller starts
