@@ -480,7 +480,9 @@ class Simulator:
         """The contacts of the step loop's last ``n`` steps (``touch``, ``gap``, ``slips``)."""
         touch = self._touch[:n]
         cur = self._touching
-        if cur is None and not (touch >= 0).any():
+        # max() of the list, not numpy's any(): the segments are a few steps long, and
+        # numpy's call is most of the check's cost there
+        if cur is None and max(touch.tolist(), default=-1) < 0:
             return
         dt, names, owner = self.dt, self.world.names, self._w_owner
         for i in range(n):

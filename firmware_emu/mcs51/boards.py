@@ -54,9 +54,10 @@ AFTER_WRITE_S = 1e-6
 KEEP_UP_S = 0.005  # a chip with timer interrupts runs at least this often (no backlog)
 #: between bytes from the line the world drives the pins at least this often: the
 #: sensors' pulses of each stretch spread over the next one, up to this late, none lost
-#: and every count exact at each byte (where a firmware latches them); asked at every
-#: wake-up (a byte sent, 1 ms apart), the world's 1 ms steps were a tenth of the rig's CPU
-WORLD_EVERY_S = 0.005
+#: and every count exact at each byte (where a firmware latches them); each look is a
+#: simulator segment, about 0.1 ms of the rig's wake-up (at every wake-up, a byte sent
+#: 1 ms apart, they were a tenth of the rig's CPU)
+WORLD_EVERY_S = 0.010
 UART_TOLERANCE = 0.02  # not ICD: two UARTs' rates apart by more than 2 % garble their bytes
 
 
