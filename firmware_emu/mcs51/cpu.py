@@ -19,6 +19,7 @@ first).  There are two priority levels; an interrupt costs an LCALL's clocks.  O
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable
 
 import numpy as np
@@ -307,24 +308,15 @@ class Cpu:
             else:
                 s.iram[s.rbank + (lo & 7)] = v
 
-        def nop(op: int, pc: int) -> None:
-            pass
-
-        def ajmp(op: int, pc: int) -> None:
-            s.pc = (s.pc & 0xF800) | (op >> 5) << 8 | s._arg(pc, 1)
-
         def acall(op: int, pc: int) -> None:
             s.push(s.pc & 0xFF)
             s.push(s.pc >> 8)
-            ajmp(op, pc)
-
-        def ljmp(op: int, pc: int) -> None:
-            s.pc = s._arg(pc, 1) << 8 | s._arg(pc, 2)
+            s.pc = (s.pc & 0xF800) | (op >> 5) << 8 | s._arg(pc, 1)
 
         def lcall(op: int, pc: int) -> None:
             s.push(s.pc & 0xFF)
             s.push(s.pc >> 8)
-            ljmp(op, pc)
+            s.pc = s._arg(pc, 1) << 8 | s._arg(pc, 2)
 
         def ret(op: int, pc: int) -> None:
             hi = s.pop()
@@ -340,31 +332,14 @@ class Cpu:
                 lvl[0] = -1
             s._hold = True
 
-        def rr(op: int, pc: int) -> None:
-            a = s.sfr[0x60]
-            s.sfr[0x60] = (a >> 1 | a << 7) & 0xFF
-
-        def rrc(op: int, pc: int) -> None:
-            a = s.sfr[0x60]
-            c = s._cy()
-            s._set_cy(a & 1)
-            s.sfr[0x60] = a >> 1 | c << 7
-
-        def rl(op: int, pc: int) -> None:
-            a = s.sfr[0x60]
-            s.sfr[0x60] = (a << 1 | a >> 7) & 0xFF
-
-        def rlc(op: int, pc: int) -> None:
-            a = s.sfr[0x60]
-            c = s._cy()
-            s._set_cy(a >> 7)
-            s.sfr[0x60] = (a << 1 | c) & 0xFF
-
-        def inc(op: int, pc: int) -> None:
-            put_dst(op, pc, (get_dst(op, pc) + 1) & 0xFF)
-
-        def dec(op: int, pc: int) -> None:
-            put_dst(op, pc, (get_dst(op, pc) - 1) & 0xFF)
+        def rotate(left: bool, carry: bool) -> Callable[[int, int], None]:  # RR RRC RL RLC
+            def f(op: int, pc: int) -> None:
+                a = s.sfr[0x60]
+                c = s._cy() if carry else (a >> 7 if left else a & 1)
+                if carry:
+                    s._set_cy(a >> 7 if left else a & 1)
+                s.sfr[0x60] = ((a << 1 | c) if left else (a >> 1 | c << 7)) & 0xFF
+            return f
 
         def jbc(op: int, pc: int) -> None:  # read-modify-write: the latch
             a, m = s._bit_addr(s._arg(pc, 1))
@@ -373,97 +348,29 @@ class Cpu:
                 s.wr(a, v & ~m & 0xFF)
                 s._rel(pc, 2)
 
-        def jb(op: int, pc: int) -> None:
-            if s.rbit(s._arg(pc, 1)):
-                s._rel(pc, 2)
-
-        def jnb(op: int, pc: int) -> None:
-            if not s.rbit(s._arg(pc, 1)):
-                s._rel(pc, 2)
-
-        def jc(op: int, pc: int) -> None:
-            if s._cy():
-                s._rel(pc, 1)
-
-        def jnc(op: int, pc: int) -> None:
-            if not s._cy():
-                s._rel(pc, 1)
-
-        def jz(op: int, pc: int) -> None:
-            if s.sfr[0x60] == 0:
-                s._rel(pc, 1)
-
-        def jnz(op: int, pc: int) -> None:
-            if s.sfr[0x60] != 0:
-                s._rel(pc, 1)
-
-        def sjmp(op: int, pc: int) -> None:
-            s._rel(pc, 1)
-
-        def add(op: int, pc: int) -> None:
-            s._add(src(op, pc), 0)
-
-        def addc(op: int, pc: int) -> None:
-            s._add(src(op, pc), s._cy())
+        def jump_if(test: Callable[[int], object], k: int) -> Callable[[int, int], None]:
+            """A relative jump by the instruction's byte ``k`` where ``test(pc)`` holds."""
+            def f(op: int, pc: int) -> None:
+                if test(pc):
+                    s._rel(pc, k)
+            return f
 
         def logic(fn: Callable[[int, int], int]) -> Callable[[int, int], None]:
             def a_form(op: int, pc: int) -> None:
                 s.sfr[0x60] = fn(s.sfr[0x60], src(op, pc))
             return a_form
 
-        def logic_dir_a(fn: Callable[[int, int], int]) -> Callable[[int, int], None]:
-            def f(op: int, pc: int) -> None:
+        def logic_dir(fn: Callable[[int, int], int], imm: bool) -> Callable[[int, int], None]:
+            def f(op: int, pc: int) -> None:  # the direct byte's latch, with A or #data
                 a = s._arg(pc, 1)
-                s.wr(a, fn(s.latch(a), s.sfr[0x60]))
+                s.wr(a, fn(s.latch(a), s._arg(pc, 2) if imm else s.sfr[0x60]))
             return f
 
-        def logic_dir_imm(fn: Callable[[int, int], int]) -> Callable[[int, int], None]:
-            def f(op: int, pc: int) -> None:
-                a = s._arg(pc, 1)
-                s.wr(a, fn(s.latch(a), s._arg(pc, 2)))
+        def bit_c(fn: Callable[[int, int], int]) -> Callable[[int, int], None]:
+            def f(op: int, pc: int) -> None:  # ORL/ANL C, bit (0x72, 0x82) or C, /bit
+                b = s.rbit(s._arg(pc, 1)) ^ (1 if op in (0xA0, 0xB0) else 0)
+                s._set_cy(fn(s._cy(), b))
             return f
-
-        def orl(x: int, y: int) -> int:
-            return x | y
-
-        def anl(x: int, y: int) -> int:
-            return x & y
-
-        def xrl(x: int, y: int) -> int:
-            return x ^ y
-
-        def orl_c(op: int, pc: int) -> None:
-            b = s.rbit(s._arg(pc, 1))
-            if op == 0xA0:
-                b ^= 1
-            s._set_cy(s._cy() | b)
-
-        def anl_c(op: int, pc: int) -> None:
-            b = s.rbit(s._arg(pc, 1))
-            if op == 0xB0:
-                b ^= 1
-            s._set_cy(s._cy() & b)
-
-        def jmp_a_dptr(op: int, pc: int) -> None:
-            s.pc = (s.sfr[0x60] + s.dptr) & 0xFFFF
-
-        def mov_a_imm(op: int, pc: int) -> None:
-            s.sfr[0x60] = s._arg(pc, 1)
-
-        def mov_dir_imm(op: int, pc: int) -> None:
-            s.wr(s._arg(pc, 1), s._arg(pc, 2))
-
-        def mov_ind_imm(op: int, pc: int) -> None:
-            s.iram[s.iram[s.rbank + (op & 1)]] = s._arg(pc, 1)
-
-        def mov_r_imm(op: int, pc: int) -> None:
-            s.iram[s.rbank + (op & 7)] = s._arg(pc, 1)
-
-        def movc_pc(op: int, pc: int) -> None:
-            s.sfr[0x60] = s.code[(s.sfr[0x60] + s.pc) & 0xFFFF]
-
-        def movc_dptr(op: int, pc: int) -> None:
-            s.sfr[0x60] = s.code[(s.sfr[0x60] + s.dptr) & 0xFFFF]
 
         def div(op: int, pc: int) -> None:
             a, b = s.sfr[0x60], s.sfr[0x70]
@@ -482,43 +389,9 @@ class Cpu:
             s.sfr[0x50] = psw
             s.sfr[0x60], s.sfr[0x70] = r & 0xFF, r >> 8
 
-        def mov_dir_dir(op: int, pc: int) -> None:
-            s.wr(s._arg(pc, 2), s.rd(s._arg(pc, 1)))
-
-        def mov_dir_ind(op: int, pc: int) -> None:
-            s.wr(s._arg(pc, 1), s.iram[s.iram[s.rbank + (op & 1)]])
-
-        def mov_dir_r(op: int, pc: int) -> None:
-            s.wr(s._arg(pc, 1), s.iram[s.rbank + (op & 7)])
-
-        def mov_dptr(op: int, pc: int) -> None:
-            s._set_dptr(s._arg(pc, 1) << 8 | s._arg(pc, 2))
-
-        def mov_bit_c(op: int, pc: int) -> None:
-            s.wbit(s._arg(pc, 1), s._cy())
-
-        def mov_c_bit(op: int, pc: int) -> None:
-            s._set_cy(s.rbit(s._arg(pc, 1)))
-
-        def subb(op: int, pc: int) -> None:
-            s._subb(src(op, pc))
-
-        def inc_dptr(op: int, pc: int) -> None:
-            s._set_dptr((s.dptr + 1) & 0xFFFF)
-
-        def mov_ind_dir(op: int, pc: int) -> None:
-            s.iram[s.iram[s.rbank + (op & 1)]] = s.rd(s._arg(pc, 1))
-
-        def mov_r_dir(op: int, pc: int) -> None:
-            s.iram[s.rbank + (op & 7)] = s.rd(s._arg(pc, 1))
-
         def cpl_bit(op: int, pc: int) -> None:
-            bit = s._arg(pc, 1)
-            a, m = s._bit_addr(bit)
+            a, m = s._bit_addr(s._arg(pc, 1))
             s.wr(a, s.latch(a) ^ m)
-
-        def cpl_c(op: int, pc: int) -> None:
-            s.sfr[0x50] ^= CY
 
         def cjne(op: int, pc: int) -> None:
             lo = op & 0x0F
@@ -538,25 +411,6 @@ class Cpu:
             sp = (s.sfr[0x01] + 1) & 0xFF
             s.sfr[0x01] = sp
             s.iram[sp] = s.rd(s._arg(pc, 1))
-
-        def pop_(op: int, pc: int) -> None:
-            s.wr(s._arg(pc, 1), s.pop())
-
-        def clr_bit(op: int, pc: int) -> None:
-            s.wbit(s._arg(pc, 1), 0)
-
-        def clr_c(op: int, pc: int) -> None:
-            s._set_cy(0)
-
-        def setb_bit(op: int, pc: int) -> None:
-            s.wbit(s._arg(pc, 1), 1)
-
-        def setb_c(op: int, pc: int) -> None:
-            s._set_cy(1)
-
-        def swap(op: int, pc: int) -> None:
-            a = s.sfr[0x60]
-            s.sfr[0x60] = (a << 4 | a >> 4) & 0xFF
 
         def xch(op: int, pc: int) -> None:
             v = get_dst(op, pc, rmw=False)
@@ -595,82 +449,85 @@ class Cpu:
                 if v:
                     s._rel(pc, 1)
 
-        def movx_a_dptr(op: int, pc: int) -> None:
-            s.sfr[0x60] = s.xram[s.dptr]
-
-        def movx_a_ri(op: int, pc: int) -> None:
-            s.sfr[0x60] = s.xram[s.sfr[P2 - 0x80] << 8 | s.iram[s.rbank + (op & 1)]]
-
-        def movx_dptr_a(op: int, pc: int) -> None:
-            s.xram[s.dptr] = s.sfr[0x60]
-
-        def movx_ri_a(op: int, pc: int) -> None:
-            s.xram[s.sfr[P2 - 0x80] << 8 | s.iram[s.rbank + (op & 1)]] = s.sfr[0x60]
-
-        def clr_a(op: int, pc: int) -> None:
-            s.sfr[0x60] = 0
-
-        def cpl_a(op: int, pc: int) -> None:
-            s.sfr[0x60] ^= 0xFF
-
-        def mov_a_src(op: int, pc: int) -> None:
-            s.sfr[0x60] = src(op, pc)
-
-        def mov_dst_a(op: int, pc: int) -> None:
-            put_dst(op, pc, s.sfr[0x60])
+        def ajmp(op: int, pc: int) -> None:
+            s.pc = (s.pc & 0xF800) | (op >> 5) << 8 | s._arg(pc, 1)
 
         for hi in range(0, 0x100, 0x20):
             ops[hi | 0x01] = ajmp
             ops[hi | 0x11] = acall
-        single = {
-            0x00: nop, 0x02: ljmp, 0x03: rr, 0x10: jbc, 0x12: lcall, 0x13: rrc, 0x20: jb,
-            0x22: ret, 0x23: rl, 0x30: jnb, 0x32: reti, 0x33: rlc, 0x40: jc, 0x42:
-            logic_dir_a(orl), 0x43: logic_dir_imm(orl), 0x50: jnc, 0x52: logic_dir_a(anl),
-            0x53: logic_dir_imm(anl), 0x60: jz, 0x62: logic_dir_a(xrl), 0x63:
-            logic_dir_imm(xrl), 0x70: jnz, 0x72: orl_c, 0x73: jmp_a_dptr, 0x74: mov_a_imm,
-            0x75: mov_dir_imm, 0x80: sjmp, 0x82: anl_c, 0x83: movc_pc, 0x84: div, 0x85:
-            mov_dir_dir, 0x90: mov_dptr, 0x92: mov_bit_c, 0x93: movc_dptr, 0xA0: orl_c,
-            0xA2: mov_c_bit, 0xA3: inc_dptr, 0xA4: mul, 0xB0: anl_c, 0xB2: cpl_bit, 0xB3:
-            cpl_c, 0xC0: push_, 0xC2: clr_bit, 0xC3: clr_c, 0xC4: swap, 0xD0: pop_, 0xD2:
-            setb_bit, 0xD3: setb_c, 0xD4: da, 0xD5: djnz, 0xE0: movx_a_dptr, 0xE2:
-            movx_a_ri, 0xE3: movx_a_ri, 0xE4: clr_a, 0xF0: movx_dptr_a, 0xF2: movx_ri_a,
-            0xF3: movx_ri_a, 0xF4: cpl_a,
-        }
-        for op, fn in single.items():
-            ops[op] = fn
         for lo in range(4, 16):  # the A, direct, @Ri and Rn columns
-            ops[0x00 | lo] = inc
-            ops[0x10 | lo] = dec
-            ops[0x20 | lo] = add
-            ops[0x30 | lo] = addc
-            ops[0x40 | lo] = logic(orl)
-            ops[0x50 | lo] = logic(anl)
-            ops[0x60 | lo] = logic(xrl)
-            ops[0x90 | lo] = subb
+            ops[0x00 | lo] = lambda op, pc: put_dst(op, pc, (get_dst(op, pc) + 1) & 0xFF)
+            ops[0x10 | lo] = lambda op, pc: put_dst(op, pc, (get_dst(op, pc) - 1) & 0xFF)
+            ops[0x20 | lo] = lambda op, pc: s._add(src(op, pc), 0)
+            ops[0x30 | lo] = lambda op, pc: s._add(src(op, pc), s._cy())
+            ops[0x40 | lo] = logic(operator.or_)
+            ops[0x50 | lo] = logic(operator.and_)
+            ops[0x60 | lo] = logic(operator.xor)
+            ops[0x90 | lo] = lambda op, pc: s._subb(src(op, pc))
             ops[0xB0 | lo] = cjne
-            ops[0xE0 | lo] = mov_a_src
-            ops[0xF0 | lo] = mov_dst_a
-        ops[0x74] = mov_a_imm
-        ops[0x75] = mov_dir_imm
-        ops[0x84] = div
-        ops[0x85] = mov_dir_dir
-        ops[0xA4] = mul
-        ops[0xC4] = swap
-        ops[0xD4] = da
-        ops[0xD5] = djnz
-        ops[0xE4] = clr_a
-        ops[0xF4] = cpl_a
-        ops[0xC5] = ops[0xC6] = ops[0xC7] = xch
-        ops[0xD6] = ops[0xD7] = xchd
-        ops[0x76] = ops[0x77] = mov_ind_imm
-        ops[0x86] = ops[0x87] = mov_dir_ind
-        ops[0xA6] = ops[0xA7] = mov_ind_dir
+            ops[0xC0 | lo] = xch
+            ops[0xE0 | lo] = lambda op, pc: s.sfr.__setitem__(0x60, src(op, pc))
+            ops[0xF0 | lo] = lambda op, pc: put_dst(op, pc, s.sfr[0x60])
         for r in range(8):
-            ops[0x78 | r] = mov_r_imm
-            ops[0x88 | r] = mov_dir_r
-            ops[0xA8 | r] = mov_r_dir
-            ops[0xC8 | r] = xch
+            ops[0x78 | r] = lambda op, pc: s.iram.__setitem__(s.rbank + (op & 7), s._arg(pc, 1))
+            ops[0x88 | r] = lambda op, pc: s.wr(s._arg(pc, 1), s.iram[s.rbank + (op & 7)])
+            ops[0xA8 | r] = lambda op, pc: s.iram.__setitem__(s.rbank + (op & 7),
+                                                              s.rd(s._arg(pc, 1)))
             ops[0xD8 | r] = djnz
+        # the rest, one opcode each (isa.TABLE names them), and the columns' exceptions
+        put = s.sfr.__setitem__  # put(0x60, v): A = v; put(0x50, v): PSW = v
+        for op, fn in {
+            0x00: lambda op, pc: None,  # NOP
+            0x02: lambda op, pc: setattr(s, "pc", s._arg(pc, 1) << 8 | s._arg(pc, 2)),
+            0x03: rotate(False, False), 0x13: rotate(False, True),
+            0x23: rotate(True, False), 0x33: rotate(True, True),
+            0x10: jbc, 0x12: lcall, 0x22: ret, 0x32: reti,
+            0x20: jump_if(lambda pc: s.rbit(s._arg(pc, 1)), 2),
+            0x30: jump_if(lambda pc: not s.rbit(s._arg(pc, 1)), 2),
+            0x40: jump_if(lambda pc: s._cy(), 1), 0x50: jump_if(lambda pc: not s._cy(), 1),
+            0x60: jump_if(lambda pc: s.sfr[0x60] == 0, 1),
+            0x70: jump_if(lambda pc: s.sfr[0x60] != 0, 1), 0x80: jump_if(lambda pc: True, 1),
+            0x42: logic_dir(operator.or_, False), 0x43: logic_dir(operator.or_, True),
+            0x52: logic_dir(operator.and_, False), 0x53: logic_dir(operator.and_, True),
+            0x62: logic_dir(operator.xor, False), 0x63: logic_dir(operator.xor, True),
+            0x72: bit_c(operator.or_), 0xA0: bit_c(operator.or_),
+            0x82: bit_c(operator.and_), 0xB0: bit_c(operator.and_),
+            0x73: lambda op, pc: setattr(s, "pc", (s.sfr[0x60] + s.dptr) & 0xFFFF),
+            0x74: lambda op, pc: put(0x60, s._arg(pc, 1)),
+            0x75: lambda op, pc: s.wr(s._arg(pc, 1), s._arg(pc, 2)),
+            0x76: lambda op, pc: s.iram.__setitem__(s.iram[s.rbank + (op & 1)], s._arg(pc, 1)),
+            0x83: lambda op, pc: put(0x60, s.code[(s.sfr[0x60] + s.pc) & 0xFFFF]),
+            0x84: div,
+            0x85: lambda op, pc: s.wr(s._arg(pc, 2), s.rd(s._arg(pc, 1))),
+            0x86: lambda op, pc: s.wr(s._arg(pc, 1), s.iram[s.iram[s.rbank + (op & 1)]]),
+            0x90: lambda op, pc: s._set_dptr(s._arg(pc, 1) << 8 | s._arg(pc, 2)),
+            0x92: lambda op, pc: s.wbit(s._arg(pc, 1), s._cy()),
+            0x93: lambda op, pc: put(0x60, s.code[(s.sfr[0x60] + s.dptr) & 0xFFFF]),
+            0xA2: lambda op, pc: s._set_cy(s.rbit(s._arg(pc, 1))),
+            0xA3: lambda op, pc: s._set_dptr((s.dptr + 1) & 0xFFFF),
+            0xA4: mul,
+            0xA6: lambda op, pc: s.iram.__setitem__(s.iram[s.rbank + (op & 1)],
+                                                    s.rd(s._arg(pc, 1))),
+            0xB2: cpl_bit, 0xB3: lambda op, pc: put(0x50, s.sfr[0x50] ^ CY),
+            0xC0: push_, 0xC2: lambda op, pc: s.wbit(s._arg(pc, 1), 0),
+            0xC3: lambda op, pc: s._set_cy(0),
+            0xC4: lambda op, pc: put(0x60, (s.sfr[0x60] << 4 | s.sfr[0x60] >> 4) & 0xFF),
+            0xD0: lambda op, pc: s.wr(s._arg(pc, 1), s.pop()),
+            0xD2: lambda op, pc: s.wbit(s._arg(pc, 1), 1), 0xD3: lambda op, pc: s._set_cy(1),
+            0xD4: da, 0xD5: djnz, 0xD6: xchd,
+            0xE0: lambda op, pc: put(0x60, s.xram[s.dptr]),
+            0xE2: lambda op, pc: put(0x60, s.xram[s.sfr[P2 - 0x80] << 8
+                                                  | s.iram[s.rbank + (op & 1)]]),
+            0xE4: lambda op, pc: put(0x60, 0),
+            0xF0: lambda op, pc: s.xram.__setitem__(s.dptr, s.sfr[0x60]),
+            0xF2: lambda op, pc: s.xram.__setitem__(s.sfr[P2 - 0x80] << 8
+                                                    | s.iram[s.rbank + (op & 1)],
+                                                    s.sfr[0x60]),
+            0xF4: lambda op, pc: put(0x60, s.sfr[0x60] ^ 0xFF),
+        }.items():
+            ops[op] = fn
+        for op in (0x77, 0x87, 0xA7, 0xD7, 0xE3, 0xF3):  # the @R1 twins of the @R0 forms
+            ops[op] = ops[op - 1]
         ops[ILLEGAL] = self._illegal
         return ops
 
