@@ -757,6 +757,28 @@ def test_a_board1_firmware_that_answers_mid_frame_is_woken_at_every_byte_from_th
     assert len(lag) >= 30 and 0 <= min(lag) and max(lag) < icd.FW_LATENCY_LIMIT_S
 
 
+def test_a_host_stall_during_a_reply_is_not_taken_for_an_answer_mid_frame():
+    """A reply known late (the host stalled) while the next command's first bytes are
+    held: late, said once, and the board stays at one wake-up a command, since the late
+    byte started before any held byte came."""
+    from firmware_emu.mcs51.boards import FirmwareBoard1
+    from firmware_emu.mcs51.build import image_path
+    from protocols import icd
+    from protocols.board1 import Command
+
+    said: list[str] = []
+    fw = FirmwareBoard1(load(image_path("board1")), _Drive(), 0.0, 9600, log=said.append)
+    T = icd.t_byte(9600)
+    first = [0.01 + (i + 1) * T for i in range(5)]
+    assert len(fw.receive(Command(seq=1, pwm1=90, pwm2=90).encode(), first)) == 1
+    held = [first[-1] + 0.004 + (i + 1) * T for i in range(2)]
+    assert fw.receive(Command(seq=2, pwm1=90, pwm2=90).encode()[:2], held) == []
+    rest = fw.handle_timer(held[-1] + 0.005)  # the stall: the reply's bytes known late
+    assert len(rest) >= 5 and rest[0][1] < held[0]
+    assert any("sent late" in line for line in said)
+    assert not fw._per_byte and not any("woken at every byte" in line for line in said)
+
+
 def test_a_firmware_uart_at_another_rate_than_the_line_is_said_once():
     from firmware_emu.mcs51.boards import FirmwareBoard2
     from firmware_emu.mcs51.build import image_path

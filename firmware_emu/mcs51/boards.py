@@ -535,6 +535,7 @@ class FirmwareBoard1(FirmwareCore):
         #: chip runs at that one's time; those before it go onto its queue early)
         self._hint = command_deframer()
         self._per_byte = False  # every byte at its own time (the firmware answered early)
+        self._held_since = 0.0  # the time of the first byte the framing hint holds
 
     def world_until(self, t: float) -> None:
         if t <= self.world_t:
@@ -563,6 +564,8 @@ class FirmwareBoard1(FirmwareCore):
             hint = self._hint
             k = 0
             while k < len(data) and not hint.completes(data[k]):
+                if not hint.holding:
+                    self._held_since = times[k]
                 hint.feed_byte(data[k], times[k])
                 self.chip.receive(data[k], self.clock(times[k]))
                 k += 1
@@ -582,7 +585,9 @@ class FirmwareBoard1(FirmwareCore):
 
     def _late(self, start: float, now: float) -> None:
         super()._late(start, now)
-        if self._hint.holding:  # it answered bytes queued ahead of their time
+        # it answered bytes queued ahead of their time: a byte that started once one was
+        # held (one that started before is a reply the host was late with, a stall)
+        if self._hint.holding and start >= self._held_since:
             self._mid_frame()
 
     def _mid_frame(self) -> None:
