@@ -18,11 +18,13 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar, cast
 
 os.environ.setdefault("NUMBA_DISABLE_INTEL_SVML", "1")
 
 __all__ = ["COMPILED", "cache_follows", "njit", "njit_borrowed"]
+
+_F = TypeVar("_F", bound=Callable[..., Any])
 
 try:
     if os.environ.get("HIL_NO_JIT"):
@@ -36,7 +38,7 @@ except ImportError:  # pragma: no cover - numba is a dependency; this is the esc
         return lambda fn: fn
 
 
-def njit_borrowed(**options: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+def njit_borrowed(**options: Any) -> Callable[[_F], _F]:
     """``njit(cache=True)`` without numba's runtime (NRT): no reference counts taken on
     the arrays, which the caller keeps alive.  Such a function cannot make an array (numba
     refuses to compile it); where numba has no such option, plain ``njit``."""
@@ -45,7 +47,7 @@ def njit_borrowed(**options: Any) -> Callable[[Callable[..., Any]], Callable[...
     from numba.core.options import DefaultOptions
     if hasattr(DefaultOptions, "_nrt"):
         options["_nrt"] = False
-    return njit(cache=True, **options)
+    return cast(Callable[[_F], _F], njit(cache=True, **options))
 
 
 def cache_follows(namespace: dict[str, Any], files: list[str], name: str) -> bool:
