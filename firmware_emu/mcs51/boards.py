@@ -63,7 +63,7 @@ UART_TOLERANCE = 0.02  # not ICD: two UARTs' rates apart by more than 2 % garble
 
 PROBE_S = 0.05
 #: what the rig says when it runs firmware (docs/firmware.md has the figures)
-SPEED_NOTE = ("--firmware: the rig takes a quarter to a third of a core while the robot "
+SPEED_NOTE = ("--firmware: the rig takes a fifth to a quarter of a core while the robot "
               "drives (docs/firmware.md)")
 
 
